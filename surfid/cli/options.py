@@ -1,0 +1,44 @@
+"""Options shared by several commands, defined once and applied as decorators."""
+
+from __future__ import annotations
+
+import click
+
+robot_opt = click.option(
+    "--robot",
+    "robot_name",
+    default="irb2000",
+    show_default=True,
+    metavar="NAME|FILE",
+    help="Bundled robot name or path to a robot description TOML.",
+)
+json_opt = click.option(
+    "--json", "as_json", is_flag=True, help="Machine-readable JSON on stdout (SI units)."
+)
+seed_opt = click.option(
+    "--seed", type=int, default=0, show_default=True, help="Seed of every random step."
+)
+overwrite_opt = click.option(
+    "--overwrite", is_flag=True, help="Replace existing outputs."
+)
+
+
+def parse_floats(value: str, n: int, name: str) -> list[float]:
+    """Parse ``"a,b,c"`` into ``n`` floats, or raise ``click.BadParameter``."""
+    parts = [p for p in value.replace(" ", "").split(",") if p]
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError as err:
+        raise click.BadParameter(f"expected {n} comma-separated numbers, got {value!r}",
+                                 param_hint=name) from err
+    if len(vals) != n:
+        raise click.BadParameter(f"expected {n} comma-separated numbers, got {len(vals)}",
+                                 param_hint=name)
+    return vals
+
+
+def load_robot_or_fail(name: str):
+    """Load a robot description (errors propagate as SurfidError)."""
+    from surfid.robot import load_robot
+
+    return load_robot(name)
