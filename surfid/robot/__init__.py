@@ -44,3 +44,19 @@ __all__ = [
     "solve_ik",
     "tcp2sensor",
 ]
+
+from surfid.robot.jacobian import (  # noqa: E402
+    force_jacobian,
+    geometric_jacobian,
+    skew,
+    transform_wrench,
+    wrench_transform_matrix,
+)
+
+__all__ += [
+    "force_jacobian",
+    "geometric_jacobian",
+    "skew",
+    "transform_wrench",
+    "wrench_transform_matrix",
+]
