@@ -66,34 +66,79 @@ def link_transforms(robot: RobotModel, q: ArrayLike) -> NDArray[np.float64]:
     return dh_transforms(dh.a, dh.alpha, dh.d, dh.thetas(q))
 
 
-def _chain(robot: RobotModel, theta: NDArray[np.float64], upto: int = 6):
-    """Rotation (..., 3, 3) and position (..., 3) of frame ``upto`` in base.
+def _chain_components(robot: RobotModel, theta: NDArray[np.float64], upto: int = 6):
+    """Axes x, y, z and origin p of frame ``upto`` in base, as lists of 3 arrays (...).
 
-    Multiplies the DH factors column by column (no 4x4 products): for each
-    link, ``R <- R Rz(theta) Rx(alpha)`` and ``p <- p + d z + a x_new``.
+    Multiplies the DH factors column by column, component by component (no
+    4x4 products): for each link ``R <- R Rz(theta) Rx(alpha)`` and
+    ``p <- p + d z + a x_new``. Exact zeros and unit factors of the DH table
+    (alpha = 0 or +-90 deg, a = 0, d = 0) skip their multiplications.
     """
     shape = theta.shape[:-1]
     dh = robot.dh
-    x = np.zeros((*shape, 3))
-    y = np.zeros((*shape, 3))
-    z = np.zeros((*shape, 3))
-    x[..., 0] = 1.0
-    y[..., 1] = 1.0
-    z[..., 2] = 1.0
-    p = np.zeros((*shape, 3))
+    zero = np.zeros(shape)
+    one = np.ones(shape)
+    x = [one, zero, zero]
+    y = [zero, one, zero]
+    z = [zero, zero, one]
+    p = [zero, zero, zero]
     for i in range(upto):
-        c = np.cos(theta[..., i])[..., None]
-        s = np.sin(theta[..., i])[..., None]
-        ca, sa = np.cos(dh.alpha[i]), np.sin(dh.alpha[i])
-        p = p + dh.d[i] * z
-        x_new = c * x + s * y
-        y_rot = c * y - s * x
-        y_new = ca * y_rot + sa * z
-        z_new = ca * z - sa * y_rot
-        p = p + dh.a[i] * x_new
+        th = theta[..., i]
+        c, s = np.cos(th), np.sin(th)
+        alpha = float(dh.alpha[i])
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        if abs(ca) < 1e-15:
+            ca = 0.0
+        if abs(sa) < 1e-15:
+            sa = 0.0
+        if float(dh.d[i]) != 0.0:
+            di = float(dh.d[i])
+            p = [p[k] + di * z[k] for k in range(3)]
+        x_new = [c * x[k] + s * y[k] for k in range(3)]
+        y_rot = [c * y[k] - s * x[k] for k in range(3)]
+        if sa == 0.0:
+            y_new = y_rot if ca == 1.0 else [ca * v for v in y_rot]
+            z_new = z if ca == 1.0 else [ca * v for v in z]
+        elif ca == 0.0:
+            y_new = z if sa == 1.0 else [-v for v in z] if sa == -1.0 else [sa * v for v in z]
+            z_new = ([-v for v in y_rot] if sa == 1.0 else y_rot if sa == -1.0
+                     else [-sa * v for v in y_rot])
+        else:
+            y_new = [ca * y_rot[k] + sa * z[k] for k in range(3)]
+            z_new = [ca * z[k] - sa * y_rot[k] for k in range(3)]
+        if float(dh.a[i]) != 0.0:
+            ai = float(dh.a[i])
+            p = [p[k] + ai * x_new[k] for k in range(3)]
         x, y, z = x_new, y_new, z_new
-    rot = np.stack([x, y, z], axis=-1)
-    return rot, p
+    return x, y, z, p
+
+
+def _chain(robot: RobotModel, theta: NDArray[np.float64], upto: int = 6):
+    """Rotation (..., 3, 3) and position (..., 3) of frame ``upto`` in base."""
+    x, y, z, p = _chain_components(robot, theta, upto)
+    rot = np.stack([np.stack(x, -1), np.stack(y, -1), np.stack(z, -1)], axis=-1)
+    return rot, np.stack(p, -1)
+
+
+_CHUNK = 16384
+
+
+def _fk_flange_into(robot: RobotModel, q: NDArray[np.float64], out: NDArray[np.float64]) -> None:
+    """Flange poses of joints ``q`` (m, 6) written into ``out`` (m, 4, 4)."""
+    tm, off = robot.dh.theta_map, robot.dh.theta_offset
+    qt = q.T
+    theta = np.empty((q.shape[0], 6))
+    for i in range(6):
+        col = theta[:, i]
+        col[:] = off[i]
+        for j in np.flatnonzero(tm[i]):
+            col += tm[i, j] * qt[j] if tm[i, j] != 1.0 else qt[j]
+    x, y, z, p = _chain_components(robot, theta)
+    for col, vec in enumerate((x, y, z, p)):
+        for row in range(3):
+            out[:, row, col] = vec[row]
+    out[:, 3, :3] = 0.0
+    out[:, 3, 3] = 1.0
 
 
 def tcp2sensor(robot: RobotModel, compression: ArrayLike = 0.0) -> NDArray[np.float64]:
@@ -158,13 +203,19 @@ def forward_kinematics(
     [950.0, 0.0, 1585.0]
     """
     q = as_joints(q)
-    rot, p = _chain(robot, robot.dh.thetas(q))
-    out = np.zeros((*q.shape[:-1], 4, 4))
-    out[..., :3, :3] = rot
-    out[..., :3, 3] = p
-    out[..., 3, 3] = 1.0
-    if frame != "flange":
-        out = out @ frame2flange(robot, frame, compression)
+    flat = q.reshape(-1, 6)
+    out = np.empty((flat.shape[0], 4, 4))
+    # chunks small enough for the working arrays to stay in cache
+    f2f = None if frame == "flange" else frame2flange(robot, frame, compression)
+    const = f2f is not None and f2f.shape == (4, 4)
+    for start in range(0, flat.shape[0], _CHUNK):
+        block = out[start : start + _CHUNK]
+        _fk_flange_into(robot, flat[start : start + _CHUNK], block)
+        if const:
+            block[:] = block @ f2f
+    out = out.reshape(*q.shape[:-1], 4, 4)
+    if f2f is not None and not const:
+        out = out @ f2f
     return out
 
 
