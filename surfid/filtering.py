@@ -88,6 +88,39 @@ def stretches(
     return out
 
 
+def dilate_mask(t: ArrayLike, mask: ArrayLike, margin: float) -> NDArray[np.bool_]:
+    """Widen every run of True in ``mask`` (n,) by ``margin`` seconds on each side.
+
+    Parameters
+    ----------
+    t : array-like, shape (n,)
+        Time stamps [s], increasing.
+    mask : array-like of bool, shape (n,)
+    margin : float
+        [s]; 0 returns a copy.
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+
+    Examples
+    --------
+    >>> dilate_mask([0.0, 0.1, 0.2, 0.3, 0.4], [False, False, True, False, False], 0.1).tolist()
+    [False, True, True, True, False]
+    """
+    t = np.asarray(t, dtype=np.float64)
+    m = np.asarray(mask, bool)
+    out = m.copy()
+    if margin <= 0 or not np.any(m):
+        return out
+    edges = np.flatnonzero(np.diff(np.r_[False, m, False].astype(np.int8)))
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        lo = np.searchsorted(t, t[a] - margin - 1e-12, side="left")
+        hi = np.searchsorted(t, t[b - 1] + margin + 1e-12, side="right")
+        out[lo:hi] = True
+    return out
+
+
 def lowpass(
     t: ArrayLike,
     x: ArrayLike,
@@ -197,4 +230,11 @@ def lowpass_wrench(
     return lowpass(t, w, cutoff=cutoff, order=order, valid=valid, max_gap=max_gap)
 
 
-__all__ = ["DEFAULT_CUTOFF_HZ", "DEFAULT_ORDER", "lowpass", "lowpass_wrench", "stretches"]
+__all__ = [
+    "DEFAULT_CUTOFF_HZ",
+    "DEFAULT_ORDER",
+    "dilate_mask",
+    "lowpass",
+    "lowpass_wrench",
+    "stretches",
+]

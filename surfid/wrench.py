@@ -344,9 +344,7 @@ def gravcomp_thesis(
     ----------
     Thesis, section 3.4 and Appendix A.3.
     """
-    q = as_joints(q)
-    fm = np.array(as_wrench(raw_fm, "raw_fm"), dtype=np.float64, copy=True)
-    fm, q = np.broadcast_arrays(fm, q)
+    fm, q = np.broadcast_arrays(as_wrench(raw_fm, "raw_fm"), as_joints(q))
     fm = fm.copy()
     # Make force coord. syst. right oriented (left oriented from the start)
     fm[..., 1] = -fm[..., 1]
@@ -365,7 +363,8 @@ def gravcomp_thesis(
     t0tp_rot[..., :3, 3] = 0.0
     # Force to prevent grav. force
     fgrav = np.array([0.0, 0.0, mg, 0.0, 0.0, 0.0])
-    ftp = np.linalg.solve(wrench_transform_matrix(t0tp_rot), np.broadcast_to(fgrav, fm.shape)[..., None])
+    fgrav = np.broadcast_to(fgrav, fm.shape)[..., None]
+    ftp = np.linalg.solve(wrench_transform_matrix(t0tp_rot), fgrav)
     fcomp = wrench_transform_matrix(t0tp) @ ftp
     fs = np.linalg.solve(wrench_transform_matrix(t0s), fcomp)[..., 0]
     fm = fm + fs

@@ -1,0 +1,335 @@
+"""Slow drift of the force/torque sensor's offset (bias), estimated in free air.
+
+The JR3 offset wanders with temperature during a session. In free air the
+gravity-compensated wrench (:func:`surfid.wrench.compensate_gravity`) should be
+zero; whatever remains is the offset. :func:`estimate_bias_drift` takes the
+median of the compensated wrench over every free-air stretch (before, between
+and after contacts; long stretches in chunks), interpolates it smoothly across
+the contacts (PCHIP, or linear; constant before the first and after the last
+knot) and reports the drift size. :func:`remove_bias_drift` subtracts it from
+a :class:`~surfid.session.ProbeLog` and records a provenance
+:class:`~surfid.session.Note`.
+
+The estimate is only as good as the payload model: a wrong mass or COG leaves
+a pose-dependent residual that would be read as drift, so calibrate the
+payload first (:mod:`surfid.calibration.payload`). See ``docs/wrench.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from surfid._validate import as_joints, as_wrench
+from surfid.errors import CalibrationError
+from surfid.filtering import dilate_mask, lowpass, stretches
+from surfid.robot.model import Payload, RobotModel
+from surfid.session import Note, ProbeLog
+from surfid.wrench import WRENCH_LABELS, compensate_gravity
+
+Interpolation = Literal["pchip", "linear"]
+
+
+def _frozen(x, dtype=np.float64) -> NDArray:
+    arr = np.array(x, dtype=dtype)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BiasDrift:
+    """The sensor offset over time, from free-air stretches.
+
+    Attributes
+    ----------
+    knot_times : ndarray, shape (k,)
+        Times [s] of the per-chunk medians.
+    knots : ndarray, shape (k, 6)
+        Offset [N, N·m] in S at the knots.
+    stretches : tuple of (float, float)
+        Free-air stretches used, ``(t_start, t_stop)`` [s].
+    method : {"pchip", "linear"}
+        Interpolation across the contacts.
+    n_free, n_contact : int
+        Samples judged in free air / in contact (or near it).
+    """
+
+    knot_times: NDArray[np.float64]
+    knots: NDArray[np.float64]
+    stretches: tuple[tuple[float, float], ...]
+    method: Interpolation
+    n_free: int
+    n_contact: int
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "knot_times", _frozen(self.knot_times))
+        object.__setattr__(self, "knots", _frozen(self.knots))
+        object.__setattr__(self, "stretches", tuple(tuple(s) for s in self.stretches))
+        if self.knots.shape != (self.knot_times.shape[0], 6) or self.knot_times.size == 0:
+            raise ValueError(f"knots: expected shape (k>0, 6), got {self.knots.shape}")
+
+    @property
+    def drift(self) -> NDArray[np.float64]:
+        """Max minus min of the offset per axis [N, N·m], shape (6,)."""
+        return self.knots.max(axis=0) - self.knots.min(axis=0)
+
+    @property
+    def drift_force(self) -> NDArray[np.float64]:
+        """Force drift per axis [N], shape (3,)."""
+        return self.drift[:3]
+
+    @property
+    def drift_torque(self) -> NDArray[np.float64]:
+        """Torque drift per axis [N·m], shape (3,)."""
+        return self.drift[3:]
+
+    def offset(self, t: ArrayLike) -> NDArray[np.float64]:
+        """Interpolated offset [N, N·m] in S at times ``t`` (n,), shape (n, 6)."""
+        t = np.asarray(t, dtype=np.float64)
+        kt, kv = self.knot_times, self.knots
+        if kt.size == 1:
+            return np.broadcast_to(kv[0], (*t.shape, 6)).copy()
+        tc = np.clip(t, kt[0], kt[-1])  # constant outside the knots
+        if self.method == "linear" or kt.size == 2:
+            return np.stack([np.interp(tc, kt, kv[:, c]) for c in range(6)], axis=-1)
+        from scipy.interpolate import PchipInterpolator
+
+        return PchipInterpolator(kt, kv, axis=0)(tc)
+
+    def note(self) -> Note:
+        """Provenance entry for the log's notes."""
+        f = ", ".join(f"{x:.3f}" for x in self.drift_force)
+        m = ", ".join(f"{x:.4f}" for x in self.drift_torque)
+        return Note(
+            kind="repair",
+            step="wrench",
+            message=(
+                f"sensor bias drift removed ({self.method} through {self.knots.shape[0]} "
+                f"free-air medians in {len(self.stretches)} stretches): drift (max-min) "
+                f"force [{f}] N, torque [{m}] N*m"
+            ),
+            count=self.n_free + self.n_contact,
+        )
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict (SI)."""
+        return {
+            "method": self.method,
+            "drift": dict(zip(WRENCH_LABELS, self.drift.tolist(), strict=True)),
+            "knot_times_s": self.knot_times.tolist(),
+            "knots": self.knots.tolist(),
+            "stretches": [{"t_start": a, "t_stop": b} for a, b in self.stretches],
+            "n_free": self.n_free,
+            "n_contact": self.n_contact,
+        }
+
+
+def free_air_mask(
+    robot: RobotModel,
+    t: ArrayLike,
+    q: ArrayLike,
+    wrench_s: ArrayLike,
+    valid: ArrayLike | None = None,
+    *,
+    payload: Payload | None = None,
+    offset: ArrayLike | None = None,
+    contact_force: float = 2.0,
+    margin: float = 0.2,
+    smooth_hz: float = 5.0,
+) -> NDArray[np.bool_]:
+    """Samples in free air: the filtered compensated force stays near the offset.
+
+    Parameters
+    ----------
+    robot : RobotModel
+    t : array-like, shape (n,)
+        [s].
+    q : array-like, shape (n, 6)
+        Joint angles [rad].
+    wrench_s : array-like, shape (n, 6)
+        Reset-zeroed readings in S [N, N·m].
+    valid : array-like of bool, shape (n,), optional
+    payload : Payload, optional
+        Default ``robot.payload``.
+    offset : array-like, shape (6,) or (n, 6), optional
+        Current offset estimate; default the median compensated wrench.
+    contact_force : float
+        [N]: a filtered force deviation above this is contact.
+    margin : float
+        [s] removed around each contact (approach and release).
+    smooth_hz : float
+        Low-pass [Hz] applied before the test (zero phase).
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    t = np.asarray(t, dtype=np.float64)
+    q = as_joints(q)
+    w = as_wrench(wrench_s, "wrench_s")
+    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
+    if valid is not None:
+        ok &= np.asarray(valid, bool)
+    comp = np.full_like(w, np.nan)
+    comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
+    comp = lowpass(t, comp, cutoff=smooth_hz, valid=ok)
+    if offset is None:
+        base = np.median(comp[ok], axis=0) if np.any(ok) else np.zeros(6)
+    else:
+        base = as_wrench(offset, "offset")
+    dev = np.full(t.shape[0], np.inf)
+    dev[ok] = np.linalg.norm((comp - base)[ok, :3], axis=1)
+    contact = dilate_mask(t, ok & (dev > contact_force), margin)
+    return ok & ~contact
+
+
+def estimate_bias_drift(
+    robot: RobotModel,
+    t: ArrayLike,
+    q: ArrayLike,
+    wrench_s: ArrayLike,
+    valid: ArrayLike | None = None,
+    *,
+    payload: Payload | None = None,
+    free_air: ArrayLike | None = None,
+    method: Interpolation = "pchip",
+    chunk: float = 2.0,
+    min_duration: float = 0.5,
+    contact_force: float = 2.0,
+    margin: float = 0.2,
+    passes: int = 2,
+) -> BiasDrift:
+    """Estimate the sensor offset's slow variation from the free-air stretches.
+
+    Parameters
+    ----------
+    robot : RobotModel
+    t : array-like, shape (n,)
+        [s].
+    q : array-like, shape (n, 6)
+        Joint angles [rad].
+    wrench_s : array-like, shape (n, 6)
+        Reset-zeroed readings in S [N, N·m].
+    valid : array-like of bool, shape (n,), optional
+    payload : Payload, optional
+        Default ``robot.payload`` (calibrate it first).
+    free_air : array-like of bool, shape (n,), optional
+        Which samples are in free air; default from :func:`free_air_mask`,
+        refined over ``passes`` passes against the drifting offset.
+    method : {"pchip", "linear"}
+        Interpolation between knots.
+    chunk : float
+        Free-air stretches longer than this [s] give one knot per chunk.
+    min_duration : float
+        Shorter free-air stretches [s] are ignored.
+    contact_force, margin : float
+        Contact test (:func:`free_air_mask`) [N], [s].
+    passes : int
+        Detection/estimation passes when ``free_air`` is not given.
+
+    Returns
+    -------
+    BiasDrift
+
+    Raises
+    ------
+    CalibrationError
+        If no free-air stretch of ``min_duration`` exists.
+    """
+    if method not in ("pchip", "linear"):
+        raise ValueError(f"method: expected 'pchip' or 'linear', got {method!r}")
+    t = np.asarray(t, dtype=np.float64)
+    q = as_joints(q)
+    w = as_wrench(wrench_s, "wrench_s")
+    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
+    if valid is not None:
+        ok &= np.asarray(valid, bool)
+    comp = np.full_like(w, np.nan)
+    comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
+    offset = None
+    result = None
+    n_pass = 1 if free_air is not None else max(int(passes), 1)
+    for _ in range(n_pass):
+        if free_air is not None:
+            free = ok & np.asarray(free_air, bool)
+        else:
+            free = free_air_mask(robot, t, q, w, ok, payload=payload, offset=offset,
+                                 contact_force=contact_force, margin=margin)
+        result = _knots(t, comp, free, ok, method, chunk, min_duration)
+        offset = result.offset(t)
+    return result  # type: ignore[return-value]
+
+
+def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
+    times, values, spans = [], [], []
+    for a, b in stretches(t, free):
+        dur = t[b - 1] - t[a]
+        if dur < min_duration:
+            continue
+        spans.append((float(t[a]), float(t[b - 1])))
+        k = max(1, int(math.floor(dur / chunk))) if chunk > 0 else 1
+        edges = np.linspace(a, b, k + 1).round().astype(int)
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            if hi > lo:
+                times.append(float(np.mean(t[lo:hi])))
+                values.append(np.median(comp[lo:hi], axis=0))
+    if not times:
+        raise CalibrationError(
+            f"no free-air stretch of at least {min_duration:g} s found "
+            f"({int(np.count_nonzero(free))} free-air samples): cannot estimate the bias"
+        )
+    n_free = int(np.count_nonzero(free))
+    return BiasDrift(
+        knot_times=np.array(times), knots=np.array(values), stretches=tuple(spans),
+        method=method, n_free=n_free, n_contact=int(np.count_nonzero(ok)) - n_free,
+    )
+
+
+def remove_bias_drift(
+    robot: RobotModel, log: ProbeLog, **options
+) -> tuple[ProbeLog, BiasDrift]:
+    """Subtract the estimated offset drift from a log's wrench.
+
+    The returned log's ``wrench`` is ``wrench - offset(t)`` (still in S,
+    still to be gravity-compensated, now with zero offset); its notes gain
+    :meth:`BiasDrift.note`.
+
+    Parameters
+    ----------
+    robot : RobotModel
+    log : ProbeLog
+    **options
+        Passed to :func:`estimate_bias_drift`.
+
+    Returns
+    -------
+    (ProbeLog, BiasDrift)
+
+    Examples
+    --------
+    >>> from surfid.robot import load_robot
+    >>> from surfid.wrench import gravity_wrench, reset_wrench
+    >>> robot = load_robot("irb2000")
+    >>> t = np.arange(0, 20, 0.005)
+    >>> q = np.zeros((t.size, 6)); q[:, 4] = np.radians(30)
+    >>> drift = np.outer(t / 20, [1.0, 0, 0, 0, 0, 0])  # 1 N over 20 s
+    >>> w = gravity_wrench(robot, q) - reset_wrench(robot) + drift
+    >>> log = ProbeLog(t=t, q=q, wrench=w)
+    >>> fixed, bias = remove_bias_drift(robot, log)
+    >>> round(float(bias.drift_force[0]), 1)
+    0.9
+    >>> fixed.notes[-1].kind
+    'repair'
+    """
+    bias = estimate_bias_drift(robot, log.t, log.q, log.wrench, log.valid, **options)
+    w = np.array(log.wrench, dtype=np.float64)
+    ok = log.valid
+    w[ok] = w[ok] - bias.offset(log.t[ok])
+    return replace(log, wrench=w).with_notes(bias.note()), bias
+
+
+__all__ = ["BiasDrift", "estimate_bias_drift", "free_air_mask", "remove_bias_drift"]
