@@ -1,0 +1,555 @@
+"""Per-sample contact geometry: tip-ball centre, contact point, surface normal.
+
+For every sample of a probing run (joint angles and the filtered contact
+wrench in S) this module computes, in the base frame:
+
+- the **tip-ball centre**: on z_S at ``free_length - compression`` from the
+  origin of S, with ``compression = max(-Fz, 0) / spring_constant`` (the spring
+  carries the axial force; 11.4 mm at 4 N with 0.35 N/mm);
+- the **surface normal** (outward, pointing towards the tool), by two
+  estimators: (a) the tool axis ``-z_S``, exact only once the controller has
+  reoriented the tool to the surface; (b) the direction of the contact force
+  with its friction component removed. Friction acts along the sliding
+  velocity, which is tangent to the surface, so the component of the force
+  along the (smoothed, zero-phase differentiated) ball-centre velocity is
+  removed and the rest normalised;
+- the **contact point**: one tip radius from the ball centre along the inward
+  normal, ``centre - tip_radius * n_out``. The fitters get contact points, so
+  the fitted surface is the real one (fitting ball centres would give the
+  offset surface, radius ± tip radius);
+- a per-sample **weight** (low at low force, and, for estimator (b), low at
+  low speed, where the friction direction is undefined).
+
+Conventions, defaults and a worked example: ``docs/contact.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from surfid._validate import as_joints, as_wrench
+from surfid.robot.kinematics import forward_kinematics, tcp2sensor
+from surfid.robot.model import RobotModel
+
+Estimator = Literal["tool", "force", "auto"]
+ESTIMATORS: tuple[str, ...] = ("tool", "force", "auto")
+
+DEFAULT_VELOCITY_CUTOFF_HZ = 1.0
+"""Approximate cut-off [Hz] of the zero-phase smoothing differentiator
+applied to the ball-centre path (:func:`tip_velocity`). The sliding direction
+of a probing path changes slowly (the thesis' 150 mm circle takes 80 s),
+while the force noise that enters through the spring compression (1 N is
+2.9 mm) is broadband; 1 Hz keeps the path and removes most of that noise
+from the velocity."""
+
+DEFAULT_SPEED_SCALE = 2e-3
+"""Speed [m/s] at which the friction-direction weight is 1/2. The thesis'
+circle runs at about 12 mm/s (weight 0.97); below a few mm/s the contact may
+stick and the friction force can point anywhere inside its cone, so the
+force direction says little about the normal."""
+
+DEFAULT_FORCE_SCALE = 2.0
+"""Normal force [N] at which the force weight is 1/2: the contact threshold
+of the segmentation, half the thesis' 4 N reference (weight 0.8 there). The
+angular noise of the force direction grows as 1/|F|."""
+
+DEFAULT_MAX_DISAGREEMENT = math.radians(20.0)
+"""Largest angle [rad] between the two estimators for which ``"auto"`` trusts
+the force direction. The thesis' controller zeroes the lateral forces, so with
+friction it leaves the tool tilted by atan(mu) from the normal (11° at
+mu = 0.2, 17° at mu = 0.3); a larger disagreement is not a plausible contact
+(cable drag, a compensation error, an edge), and the tool axis is used."""
+
+_TINY_FORCE = 1e-6  # [N] below this the force direction is undefined
+_TINY_SPEED = 1e-9  # [m/s] below this the sliding direction is undefined
+
+
+def _readonly(x: NDArray) -> NDArray:
+    x = np.array(x)
+    x.setflags(write=False)
+    return x
+
+
+def _normalize(v: NDArray[np.float64], tiny: float) -> NDArray[np.float64]:
+    """Rows of ``v`` normalised; NaN rows where the norm is below ``tiny``."""
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(norm > tiny, v / norm, np.nan)
+
+
+def _rowdot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.einsum("ij,ij->i", a, b)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ContactGeometry:
+    """Contact points and normals of a probing run, per sample, in the base frame.
+
+    Attributes
+    ----------
+    centers_base : ndarray, shape (n, 3)
+        Tip-ball centres [m] (spring compression applied if
+        ``compensate_spring``).
+    points_base : ndarray, shape (n, 3)
+        Contact points ``centers_base - tip_radius * normals_base`` [m].
+    normals_base : ndarray, shape (n, 3)
+        Outward unit normals used (per ``use_force``).
+    normals_tool : ndarray, shape (n, 3)
+        Estimator (a): the tool axis ``-z_S``.
+    normals_force : ndarray, shape (n, 3)
+        Estimator (b): the contact-force direction, friction removed if
+        ``remove_friction``; NaN where the force vanishes.
+    velocity_base : ndarray, shape (n, 3)
+        Smoothed ball-centre velocity [m/s], differentiated within the
+        stretches of the mask; NaN outside them.
+    force_base : ndarray, shape (n, 3)
+        Contact force on the tool [N] in base axes.
+    normal_force : ndarray, shape (n,)
+        ``-Fz`` [N].
+    compression : ndarray, shape (n,)
+        Spring compression ``max(-Fz, 0) / k`` [m] (computed even when not
+        applied).
+    angle : ndarray, shape (n,)
+        Angle between ``normals_tool`` and ``normals_force`` [rad].
+    use_force : ndarray of bool, shape (n,)
+        Samples whose normal is the force estimate.
+    weights : ndarray, shape (n,)
+        Per-sample quality weight in [0, 1]; zero outside the mask and where
+        anything is undefined.
+    estimator : {"tool", "force", "auto"}
+    compensate_spring, remove_friction : bool
+        Settings used.
+    tip_radius : float
+        Radius of the tip ball [m].
+    """
+
+    centers_base: NDArray[np.float64]
+    points_base: NDArray[np.float64]
+    normals_base: NDArray[np.float64]
+    normals_tool: NDArray[np.float64]
+    normals_force: NDArray[np.float64]
+    velocity_base: NDArray[np.float64]
+    force_base: NDArray[np.float64]
+    normal_force: NDArray[np.float64]
+    compression: NDArray[np.float64]
+    angle: NDArray[np.float64]
+    use_force: NDArray[np.bool_]
+    weights: NDArray[np.float64]
+    estimator: Estimator
+    compensate_spring: bool
+    remove_friction: bool
+    tip_radius: float
+
+    def __post_init__(self) -> None:
+        for name in ("centers_base", "points_base", "normals_base", "normals_tool",
+                     "normals_force", "velocity_base", "force_base", "normal_force",
+                     "compression", "angle", "weights"):
+            object.__setattr__(self, name, _readonly(np.asarray(getattr(self, name), float)))
+        object.__setattr__(self, "use_force", _readonly(np.asarray(self.use_force, bool)))
+        n = self.weights.shape[0]
+        for name in ("centers_base", "points_base", "normals_base", "normals_tool",
+                     "normals_force", "velocity_base", "force_base"):
+            shape = getattr(self, name).shape
+            if shape != (n, 3):
+                raise ValueError(f"{name}: expected shape ({n}, 3), got {shape}")
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.weights.shape[0])
+
+    @property
+    def speed(self) -> NDArray[np.float64]:
+        """Ball-centre speed [m/s], shape (n,)."""
+        return np.linalg.norm(self.velocity_base, axis=1)
+
+    def fit_inputs(
+        self, mask: ArrayLike | None = None
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """Contact points, normals and weights of the samples with positive weight.
+
+        Parameters
+        ----------
+        mask : array-like of bool, shape (n,), optional
+            Restrict further (e.g. one segment).
+
+        Returns
+        -------
+        points : ndarray, shape (m, 3)
+            Contact points [m] (the real surface, not the ball centres).
+        normals : ndarray, shape (m, 3)
+            Outward unit normals.
+        weights : ndarray, shape (m,)
+        """
+        keep = self.weights > 0
+        if mask is not None:
+            m = np.asarray(mask, bool)
+            if m.shape != (self.n,):
+                raise ValueError(f"mask: expected shape ({self.n},), got {m.shape}")
+            keep &= m
+        return self.points_base[keep], self.normals_base[keep], self.weights[keep]
+
+    def summary(self) -> dict[str, Any]:
+        """Disagreement and compression statistics over the weighted samples (SI).
+
+        Keys: ``n_weighted``, ``fraction_force`` (of them using the force
+        estimate), ``angle_median_rad``, ``angle_p95_rad``, ``angle_max_rad``,
+        ``angle_mean_rad`` (weighted mean) of the tool/force disagreement,
+        ``compression_median_m``, ``compression_max_m`` and
+        ``speed_median_m_s``. Statistics are None when no sample is weighted.
+        """
+        w = self.weights > 0
+        keep = w & np.isfinite(self.angle)
+        n_w = int(np.count_nonzero(w))
+        out: dict[str, Any] = {"n_weighted": n_w}
+        out["fraction_force"] = np.count_nonzero(self.use_force & w) / n_w if n_w else None
+        a = self.angle[keep]
+        if a.size:
+            out.update(
+                angle_median_rad=float(np.median(a)),
+                angle_p95_rad=float(np.percentile(a, 95)),
+                angle_max_rad=float(a.max()),
+                angle_mean_rad=float(np.average(a, weights=self.weights[keep])),
+            )
+        else:
+            out.update(angle_median_rad=None, angle_p95_rad=None, angle_max_rad=None,
+                       angle_mean_rad=None)
+        c = self.compression[w]
+        s = self.speed[w]
+        s = s[np.isfinite(s)]
+        out["compression_median_m"] = float(np.median(c)) if c.size else None
+        out["compression_max_m"] = float(c.max()) if c.size else None
+        out["speed_median_m_s"] = float(np.median(s)) if s.size else None
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready settings and :meth:`summary` for the report."""
+        return {
+            "estimator": self.estimator,
+            "compensate_spring": self.compensate_spring,
+            "remove_friction": self.remove_friction,
+            "tip_radius_m": self.tip_radius,
+            "fitted_points": "contact points (ball centre - tip radius * outward normal)",
+            **self.summary(),
+        }
+
+
+def _stretch_bounds(t: NDArray[np.float64], ok: NDArray[np.bool_], max_gap: float | None):
+    """``[start, stop)`` of runs of ``ok`` samples without time gaps (vectorised)."""
+    n = t.shape[0]
+    brk = np.zeros(n, bool)
+    if n > 1:
+        dt = np.diff(t)
+        if max_gap is None:
+            good = dt[np.isfinite(dt) & (dt > 0)]
+            max_gap = 2.5 * float(np.median(good)) if good.size else math.inf
+        brk[1:] = ~(dt <= max_gap)
+    prev = np.concatenate([[False], ok[:-1]])
+    nxt = np.concatenate([ok[1:], [False]])
+    nbrk = np.concatenate([brk[1:], [True]])
+    starts = np.flatnonzero(ok & (~prev | brk))
+    stops = np.flatnonzero(ok & (~nxt | nbrk)) + 1
+    return list(zip(starts.tolist(), stops.tolist(), strict=True)), max_gap
+
+
+def savgol_window(cutoff: float, sample_rate: float, polyorder: int = 2) -> int:
+    """Odd Savitzky–Golay window length [samples] with a -3 dB cut-off near ``cutoff``.
+
+    Uses Schafer's approximation (IEEE Signal Processing Magazine, 2011) of
+    the cut-off of a degree-``N`` smoother of ``2M + 1`` samples,
+    ``f_c / f_nyquist ≈ (N + 1) / (3.2 M - 4.6)``.
+
+    Examples
+    --------
+    >>> savgol_window(1.0, 200.0)
+    191
+    """
+    nyq = 0.5 * sample_rate
+    m = ((polyorder + 1) * nyq / cutoff + 4.6) / 3.2
+    return 2 * max(round(m), 1) + 1
+
+
+def tip_velocity(
+    t: ArrayLike,
+    centers: ArrayLike,
+    *,
+    cutoff: float = DEFAULT_VELOCITY_CUTOFF_HZ,
+    valid: ArrayLike | None = None,
+    max_gap: float | None = None,
+) -> NDArray[np.float64]:
+    """Smoothed velocity of a point path (zero-phase Savitzky–Golay derivative).
+
+    Each stretch of valid samples without a time gap is differentiated with
+    a quadratic Savitzky–Golay filter (:func:`scipy.signal.savgol_filter`,
+    ``deriv=1``, edges by a polynomial fit) whose window gives a cut-off of
+    about ``cutoff`` (:func:`savgol_window`; shorter stretches use all their
+    samples). The filter is symmetric, so there is no lag, and it is exact
+    for paths that are quadratic in time over a window, edges included. The
+    time step of a stretch is its median step.
+
+    Parameters
+    ----------
+    t : array-like, shape (n,)
+        Time stamps [s], increasing.
+    centers : array-like, shape (n, 3)
+        Positions [m].
+    cutoff : float
+        Approximate cut-off [Hz] of the smoothing.
+    valid : array-like of bool, shape (n,), optional
+        Samples to use; others (and NaN rows) come back NaN.
+    max_gap : float, optional
+        Time step [s] that splits the path (default 2.5 median steps).
+
+    Returns
+    -------
+    velocity : ndarray, shape (n, 3)
+        [m/s]; NaN in invalid rows and in stretches of one sample.
+
+    Examples
+    --------
+    >>> t = np.arange(400) * 0.005
+    >>> p = np.column_stack([0.01 * t, 0.5 * t**2, np.zeros(400)])
+    >>> v = tip_velocity(t, p)
+    >>> bool(np.allclose(v[:, 0], 0.01) and np.allclose(v[:, 1], t))
+    True
+    """
+    from scipy.signal import savgol_filter
+
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    x = np.ascontiguousarray(centers, dtype=np.float64)
+    n = t.shape[0]
+    if t.ndim != 1:
+        raise ValueError(f"t: expected shape (n,), got {t.shape}")
+    if x.shape != (n, 3):
+        raise ValueError(f"centers: expected shape ({n}, 3), got {x.shape}")
+    if not (math.isfinite(cutoff) and cutoff > 0):
+        raise ValueError(f"cutoff: expected a finite frequency > 0 [Hz], got {cutoff!r}")
+    ok = np.isfinite(x).all(axis=1) & np.isfinite(t)
+    if valid is not None:
+        ok &= np.asarray(valid, bool)
+    out = np.full((n, 3), np.nan)
+    bounds, _ = _stretch_bounds(t, ok, max_gap)
+    for a, b in bounds:
+        m = b - a
+        if m < 2:
+            continue
+        dt = float(np.median(np.diff(t[a:b])))
+        if m == 2:
+            out[a:b] = (x[a + 1] - x[a]) / dt
+            continue
+        window = min(savgol_window(cutoff, 1.0 / dt), m if m % 2 else m - 1)
+        order = min(2, window - 1)
+        out[a:b] = savgol_filter(x[a:b], window, order, deriv=1, delta=dt, axis=0,
+                                 mode="interp")
+    return out
+
+
+def contact_geometry(
+    robot: RobotModel,
+    t: ArrayLike,
+    q: ArrayLike,
+    wrench: ArrayLike,
+    *,
+    mask: ArrayLike | None = None,
+    estimator: Estimator = "auto",
+    compensate_spring: bool = True,
+    remove_friction: bool = True,
+    velocity_cutoff: float = DEFAULT_VELOCITY_CUTOFF_HZ,
+    speed_scale: float = DEFAULT_SPEED_SCALE,
+    force_scale: float = DEFAULT_FORCE_SCALE,
+    max_disagreement: float = DEFAULT_MAX_DISAGREEMENT,
+    max_gap: float | None = None,
+) -> ContactGeometry:
+    """Tip-ball centres, contact points, normals and weights of a probing run.
+
+    Parameters
+    ----------
+    robot : RobotModel
+        Kinematics and ``robot.tool`` (free length, spring constant, tip
+        radius).
+    t : array-like, shape (n,)
+        Time stamps [s], increasing.
+    q : array-like, shape (n, 6)
+        Joint angles [rad].
+    wrench : array-like, shape (n, 6)
+        **Filtered** contact wrench [N, N·m] in S
+        (:func:`surfid.contact.filtered_contact_wrench`).
+    mask : array-like of bool, shape (n,), optional
+        Samples that may get a weight, normally
+        ``ContactSegmentation.used``; default: every valid sample with a
+        positive normal force. Geometry is computed for all samples.
+    estimator : {"tool", "force", "auto"}
+        Normal used for the contact points: the tool axis, the
+        friction-corrected force direction, or, per sample, the force
+        direction where it is trustworthy (speed at least ``speed_scale`` when
+        friction is removed, and within ``max_disagreement`` of the tool
+        axis) and the tool axis elsewhere.
+    compensate_spring : bool
+        Apply the spring compression to the ball centres (switch off only to
+        see its effect: about 11 mm at 4 N).
+    remove_friction : bool
+        Remove the force component along the sliding velocity before taking
+        the force direction.
+    velocity_cutoff : float
+        Low-pass cut-off [Hz] of the ball-centre path for the velocity.
+    speed_scale : float
+        Speed [m/s] at which the friction-direction weight is 1/2.
+    force_scale : float
+        Normal force [N] at which the force weight is 1/2.
+    max_disagreement : float
+        Angle [rad] between the estimators above which ``"auto"`` uses the
+        tool axis.
+    max_gap : float, optional
+        Time step [s] that splits the path for differentiation.
+
+    Returns
+    -------
+    ContactGeometry
+
+    Raises
+    ------
+    ValueError
+        On bad shapes or an unknown estimator.
+
+    Notes
+    -----
+    The velocity is that of the ball centre **with** the compression applied
+    (the physical tip), whatever ``compensate_spring`` says: friction acts
+    along the motion of the tip over the surface. It is differentiated within
+    the stretches of ``mask`` only, so that no smoothing window reaches into
+    the approach or the lift-off (which move along the normal). It is not
+    projected onto
+    the plane across the tool axis, because with friction the thesis'
+    controller leaves the tool tilted by atan(mu) and such a projection would
+    bring that tilt back into the corrected normal.
+
+    The weights are ``w_f = f² / (f² + force_scale²)`` with ``f = max(-Fz, 0)``,
+    times, for samples using the friction-corrected force estimate,
+    ``w_v = s² / (s² + speed_scale²)`` with ``s`` the speed.
+
+    Examples
+    --------
+    At the thesis' start pose z_S points along base +y; pressing a wall
+    y = const with 4 N compresses the spring by 4 / 350 m:
+
+    >>> from surfid.robot import load_robot
+    >>> robot = load_robot("irb2000")
+    >>> t = np.arange(3) * 0.005
+    >>> q = np.tile(np.radians([0, 0, 0, 90, 90, 0]), (3, 1))
+    >>> w = np.tile([0.0, 0.0, -4.0, 0.0, 0.0, 0.0], (3, 1))
+    >>> geo = contact_geometry(robot, t, q, w, estimator="tool")
+    >>> np.round(geo.centers_base[0] * 1000, 3).tolist()
+    [850.0, 318.571, 1585.0]
+    >>> np.round(geo.points_base[0] * 1000, 3).tolist()
+    [850.0, 319.571, 1585.0]
+    >>> (geo.normals_base[0].round(12) + 0.0).tolist()
+    [0.0, -1.0, 0.0]
+    """
+    if estimator not in ESTIMATORS:
+        raise ValueError(
+            f"estimator: expected one of {', '.join(ESTIMATORS)}, got {estimator!r}"
+        )
+    for name, value in (("velocity_cutoff", velocity_cutoff), ("speed_scale", speed_scale),
+                        ("force_scale", force_scale), ("max_disagreement", max_disagreement)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: expected a finite value > 0, got {value!r}")
+    t = np.ascontiguousarray(t, dtype=np.float64)
+    if t.ndim != 1:
+        raise ValueError(f"t: expected shape (n,), got {t.shape}")
+    n = t.shape[0]
+    q = as_joints(q)
+    w = as_wrench(wrench)
+    if q.shape != (n, 6):
+        raise ValueError(f"q: expected shape ({n}, 6), got {q.shape}")
+    if w.shape != (n, 6):
+        raise ValueError(f"wrench: expected shape ({n}, 6), got {w.shape}")
+    ok = np.isfinite(t) & np.isfinite(q).all(axis=1) & np.isfinite(w[:, :3]).all(axis=1)
+    tool = robot.tool
+
+    fz = np.where(ok, w[:, 2], np.nan)
+    normal_force = -fz
+    compression = np.where(ok, np.maximum(normal_force, 0.0), np.nan) / tool.spring_constant
+
+    s2b = forward_kinematics(robot, np.where(ok[:, None], q, 0.0), "sensor")
+    rot = s2b[:, :3, :3]
+    nan3 = np.where(ok[:, None], 0.0, np.nan)
+    # ball centre in S: the unloaded position minus the compression times the
+    # direction the tip is pushed (both from tcp2sensor, which is affine in c)
+    free_s = tcp2sensor(robot, 0.0)[:3, 3]
+    push_s = free_s - tcp2sensor(robot, 1.0)[:3, 3]
+    free_base = s2b[:, :3, 3] + rot @ free_s
+    push_base = rot @ push_s
+    centers_true = free_base - np.nan_to_num(compression)[:, None] * push_base + nan3
+    centers = centers_true if compensate_spring else free_base + nan3
+
+    normals_tool = -rot[:, :, 2] + nan3
+    force_base = np.einsum("nij,nj->ni", rot, np.where(ok[:, None], w[:, :3], 0.0)) + nan3
+    allowed = ok & (normal_force > 0) if mask is None else ok & _mask(mask, n)
+    # differentiate within contact stretches only: a window reaching into the
+    # approach or the lift-off would give the velocity a normal component
+    velocity = tip_velocity(t, centers_true, cutoff=velocity_cutoff, valid=allowed,
+                            max_gap=max_gap)
+    speed = np.linalg.norm(velocity, axis=1)
+    corrected = force_base
+    if remove_friction:
+        u = np.nan_to_num(_normalize(velocity, _TINY_SPEED))
+        corrected = force_base - _rowdot(force_base, u)[:, None] * u
+    normals_force = _normalize(corrected, _TINY_FORCE)
+    angle = np.arccos(np.clip(_rowdot(normals_tool, normals_force), -1.0, 1.0))
+
+    f_pos = np.nan_to_num(np.maximum(normal_force, 0.0))
+    w_force = f_pos**2 / (f_pos**2 + force_scale**2)
+    s = np.nan_to_num(speed)
+    w_speed = s**2 / (s**2 + speed_scale**2)
+    force_ok = np.isfinite(normals_force).all(axis=1)
+    if estimator == "tool":
+        use_force = np.zeros(n, bool)
+    elif estimator == "force":
+        use_force = force_ok.copy()
+    else:
+        use_force = force_ok & (np.nan_to_num(angle, nan=np.inf) <= max_disagreement)
+        if remove_friction:
+            use_force &= s >= speed_scale
+    normals = np.where(use_force[:, None], normals_force, normals_tool)
+    if estimator == "force":
+        normals = normals_force
+    points = centers - tool.tip_radius * normals
+
+    weights = w_force * np.where(use_force & remove_friction, w_speed, 1.0)
+    allowed &= np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
+    weights = np.where(allowed, weights, 0.0)
+
+    return ContactGeometry(
+        centers_base=centers, points_base=points, normals_base=normals,
+        normals_tool=normals_tool, normals_force=normals_force, velocity_base=velocity,
+        force_base=force_base, normal_force=normal_force, compression=compression,
+        angle=angle, use_force=use_force, weights=weights, estimator=estimator,
+        compensate_spring=bool(compensate_spring), remove_friction=bool(remove_friction),
+        tip_radius=float(tool.tip_radius),
+    )
+
+
+def _mask(mask: ArrayLike, n: int) -> NDArray[np.bool_]:
+    m = np.asarray(mask, bool)
+    if m.shape != (n,):
+        raise ValueError(f"mask: expected shape ({n},), got {m.shape}")
+    return m
+
+
+__all__ = [
+    "DEFAULT_FORCE_SCALE",
+    "DEFAULT_MAX_DISAGREEMENT",
+    "DEFAULT_SPEED_SCALE",
+    "DEFAULT_VELOCITY_CUTOFF_HZ",
+    "ESTIMATORS",
+    "ContactGeometry",
+    "Estimator",
+    "contact_geometry",
+    "savgol_window",
+    "tip_velocity",
+]
