@@ -9,23 +9,18 @@ from surfid.calibration.bias import (
     free_air_mask,
     remove_bias_drift,
 )
+from surfid.calibration.mount import MOUNT_PARAMETERS, MountFit, fit_mount
+from surfid.calibration.observability import Resolution, Unobservable
 from surfid.calibration.payload import (
-    MOUNT_PARAMETERS,
     PAYLOAD_PARAMETERS,
-    MountFit,
     PayloadCalibration,
     PayloadFit,
-    Resolution,
-    SampleSelection,
-    ThesisPayloadEstimate,
-    Unobservable,
     calibrate_payload,
-    fit_mount,
     fit_payload,
     payload_residuals,
-    select_quasi_static,
-    thesis_payload,
 )
+from surfid.calibration.selection import SampleSelection, select_quasi_static
+from surfid.calibration.thesis import ThesisPayloadEstimate, thesis_payload
 
 __all__ = [
     "MOUNT_PARAMETERS",

@@ -25,6 +25,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_joints, as_wrench
+from surfid.calibration._records import frozen
+from surfid.calibration.selection import _usable_samples
 from surfid.errors import CalibrationError
 from surfid.filtering import dilate_mask, lowpass, stretches
 from surfid.robot.model import Payload, RobotModel
@@ -32,12 +34,6 @@ from surfid.session import Note, ProbeLog
 from surfid.wrench import WRENCH_LABELS, compensate_gravity
 
 Interpolation = Literal["pchip", "linear"]
-
-
-def _frozen(x, dtype=np.float64) -> NDArray:
-    arr = np.array(x, dtype=dtype)
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -66,8 +62,8 @@ class BiasDrift:
     n_contact: int
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "knot_times", _frozen(self.knot_times))
-        object.__setattr__(self, "knots", _frozen(self.knots))
+        object.__setattr__(self, "knot_times", frozen(self.knot_times))
+        object.__setattr__(self, "knots", frozen(self.knots))
         object.__setattr__(self, "stretches", tuple(tuple(s) for s in self.stretches))
         if self.knots.shape != (self.knot_times.shape[0], 6) or self.knot_times.size == 0:
             raise ValueError(f"knots: expected shape (k>0, 6), got {self.knots.shape}")
@@ -171,9 +167,7 @@ def free_air_mask(
     t = np.asarray(t, dtype=np.float64)
     q = as_joints(q)
     w = as_wrench(wrench_s, "wrench_s")
-    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
-    if valid is not None:
-        ok &= np.asarray(valid, bool)
+    ok = _usable_samples(t, q, w, valid)
     comp = np.full_like(w, np.nan)
     comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
     comp = lowpass(t, comp, cutoff=smooth_hz, valid=ok)
@@ -245,9 +239,7 @@ def estimate_bias_drift(
     t = np.asarray(t, dtype=np.float64)
     q = as_joints(q)
     w = as_wrench(wrench_s, "wrench_s")
-    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
-    if valid is not None:
-        ok &= np.asarray(valid, bool)
+    ok = _usable_samples(t, q, w, valid)
     comp = np.full_like(w, np.nan)
     comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
     offset = None
