@@ -1,0 +1,406 @@
+"""``scene.mcap``: the probing session and the identified surfaces for Foxglove / RViz.
+
+An MCAP file with profile ``ros2``, ``ros2msg`` schemas and ``cdr`` messages
+(written with ``mcap_ros2``), frames in the robot base frame ``base``
+(REP-103, metres):
+
+==================  ==================================  ====================================
+topic               type                                content
+==================  ==================================  ====================================
+``/tf_static``      ``tf2_msgs/msg/TFMessage``          ``flange -> sensor`` and one
+                                                        ``base -> <surface>`` object frame
+                                                        per identified surface
+``/tf``             ``tf2_msgs/msg/TFMessage``          ``base -> flange`` and ``sensor ->
+                                                        tcp`` (spring compression) at up to
+                                                        :data:`TF_RATE_HZ`
+``/contacts``       ``sensor_msgs/msg/PointCloud2``     every contact point: x, y, z,
+                                                        normal_x/y/z (float32), surface
+                                                        (int32, -1 = none), rgb
+``/surfaces``       ``visualization_msgs/msg/           each primitive as a TRIANGLE_LIST
+                    MarkerArray``                       bounded to the probed extent, plus a
+                                                        CYLINDER or SPHERE marker, and the
+                                                        TCP path (LINE_STRIP)
+``/contact_forces`` ``visualization_msgs/msg/           ARROW markers: the contact force on
+                    MarkerArray``                       the tool at up to
+                                                        :data:`MAX_ARROWS` contact points
+                                                        (length :data:`ARROW_M_PER_N` per N)
+==================  ==================================  ====================================
+
+Times: the log's time stamps (seconds from the start of the run) as ROS time
+from the epoch; runs after the first follow the previous one with a 1 s gap.
+Static topics and the marker arrays are stamped at the start. The message
+definitions are those of ROS 2 Humble.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from surfid.geometry import Cylinder, Sphere
+from surfid.geometry_math import quaternion_from_matrix
+from surfid.report import FitData
+from surfid.report.mesh import colour
+
+__all__ = [
+    "ARROW_M_PER_N",
+    "MAX_ARROWS",
+    "SCHEMAS",
+    "TF_RATE_HZ",
+    "TOPICS",
+    "run_time_offsets",
+    "write_scene",
+]
+
+TF_RATE_HZ = 25.0
+"""Highest rate [Hz] of the dynamic ``/tf`` messages (enough to watch the arm move;
+the contact points and forces are in full on their own topics)."""
+
+MAX_ARROWS = 300
+"""Most contact-force arrows drawn."""
+
+ARROW_M_PER_N = 0.01
+"""Arrow length per newton of contact force [m/N] (4 N -> 40 mm)."""
+
+TOPICS = ("/tf_static", "/tf", "/contacts", "/surfaces", "/contact_forces")
+
+# --------------------------------------------------------------------------
+# ROS 2 (Humble) message definitions, ros2msg text: the type, then its
+# dependencies after "=" * 80 and "MSG: pkg/Type" lines
+
+_DEFS = {
+    "builtin_interfaces/Time": "int32 sec\nuint32 nanosec\n",
+    "builtin_interfaces/Duration": "int32 sec\nuint32 nanosec\n",
+    "std_msgs/Header": "builtin_interfaces/Time stamp\nstring frame_id\n",
+    "std_msgs/ColorRGBA": "float32 r\nfloat32 g\nfloat32 b\nfloat32 a\n",
+    "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
+    "geometry_msgs/Point": "float64 x\nfloat64 y\nfloat64 z\n",
+    "geometry_msgs/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
+    "geometry_msgs/Pose": "geometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n",
+    "geometry_msgs/Transform": (
+        "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"),
+    "geometry_msgs/TransformStamped": (
+        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n"),
+    "sensor_msgs/PointField": (
+        "uint8 INT8    = 1\nuint8 UINT8   = 2\nuint8 INT16   = 3\nuint8 UINT16  = 4\n"
+        "uint8 INT32   = 5\nuint8 UINT32  = 6\nuint8 FLOAT32 = 7\nuint8 FLOAT64 = 8\n"
+        "string name\nuint32 offset\nuint8  datatype\nuint32 count\n"),
+    "sensor_msgs/CompressedImage": "std_msgs/Header header\nstring format\nuint8[] data\n",
+    "visualization_msgs/UVCoordinate": "float32 u\nfloat32 v\n",
+    "visualization_msgs/MeshFile": "string filename\nuint8[] data\n",
+    "visualization_msgs/Marker": (
+        "int32 ARROW=0\nint32 CUBE=1\nint32 SPHERE=2\nint32 CYLINDER=3\nint32 LINE_STRIP=4\n"
+        "int32 LINE_LIST=5\nint32 CUBE_LIST=6\nint32 SPHERE_LIST=7\nint32 POINTS=8\n"
+        "int32 TEXT_VIEW_FACING=9\nint32 MESH_RESOURCE=10\nint32 TRIANGLE_LIST=11\n"
+        "int32 ADD=0\nint32 MODIFY=0\nint32 DELETE=2\nint32 DELETEALL=3\n"
+        "std_msgs/Header header\nstring ns\nint32 id\nint32 type\nint32 action\n"
+        "geometry_msgs/Pose pose\ngeometry_msgs/Vector3 scale\nstd_msgs/ColorRGBA color\n"
+        "builtin_interfaces/Duration lifetime\nbool frame_locked\n"
+        "geometry_msgs/Point[] points\nstd_msgs/ColorRGBA[] colors\n"
+        "string texture_resource\nsensor_msgs/CompressedImage texture\n"
+        "visualization_msgs/UVCoordinate[] uv_coordinates\nstring text\n"
+        "string mesh_resource\nvisualization_msgs/MeshFile mesh_file\n"
+        "bool mesh_use_embedded_materials\n"),
+}
+
+
+def _msgdef(top: str, deps: tuple[str, ...]) -> str:
+    parts = [top]
+    for name in deps:
+        parts.append("=" * 80 + f"\nMSG: {name}\n" + _DEFS[name])
+    return "\n".join(parts)
+
+
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+POINT_CLOUD2 = "sensor_msgs/msg/PointCloud2"
+MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"
+
+SCHEMAS: dict[str, str] = {
+    TF_MESSAGE: _msgdef(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        ("geometry_msgs/TransformStamped", "std_msgs/Header", "builtin_interfaces/Time",
+         "geometry_msgs/Transform", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"),
+    ),
+    POINT_CLOUD2: _msgdef(
+        "std_msgs/Header header\nuint32 height\nuint32 width\nsensor_msgs/PointField[] fields\n"
+        "bool    is_bigendian\nuint32  point_step\nuint32  row_step\nuint8[] data\n"
+        "bool is_dense\n",
+        ("std_msgs/Header", "builtin_interfaces/Time", "sensor_msgs/PointField"),
+    ),
+    MARKER_ARRAY: _msgdef(
+        "visualization_msgs/Marker[] markers\n",
+        ("visualization_msgs/Marker", "std_msgs/Header", "builtin_interfaces/Time",
+         "geometry_msgs/Pose", "geometry_msgs/Point", "geometry_msgs/Quaternion",
+         "geometry_msgs/Vector3", "std_msgs/ColorRGBA", "builtin_interfaces/Duration",
+         "sensor_msgs/CompressedImage", "visualization_msgs/UVCoordinate",
+         "visualization_msgs/MeshFile"),
+    ),
+}
+"""ros2msg schema text of each message type written."""
+
+_ARROW, _SPHERE, _CYLINDER, _LINE_STRIP, _TRIANGLE_LIST = 0, 2, 3, 4, 11
+_FLOAT32, _INT32 = 7, 5
+
+
+# --------------------------------------------------------------------------
+# message builders (plain dicts for mcap_ros2's dynamic encoder)
+
+
+def _stamp(ns: int) -> dict[str, int]:
+    return {"sec": int(ns // 1_000_000_000), "nanosec": int(ns % 1_000_000_000)}
+
+
+def _header(ns: int, frame: str) -> dict[str, Any]:
+    return {"stamp": _stamp(ns), "frame_id": frame}
+
+
+def _quat(r: NDArray[np.float64]) -> dict[str, float]:
+    x, y, z, w = quaternion_from_matrix(r)
+    return {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}
+
+
+def _transform(ns: int, parent: str, child: str, t: NDArray[np.float64]) -> dict[str, Any]:
+    return {
+        "header": _header(ns, parent),
+        "child_frame_id": child,
+        "transform": {
+            "translation": {"x": float(t[0, 3]), "y": float(t[1, 3]), "z": float(t[2, 3])},
+            "rotation": _quat(t[:3, :3]),
+        },
+    }
+
+
+def _color(rgb, a: float = 1.0) -> dict[str, float]:
+    return {"r": float(rgb[0]), "g": float(rgb[1]), "b": float(rgb[2]), "a": float(a)}
+
+
+def _point(p) -> dict[str, float]:
+    return {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
+
+
+def _marker(ns: int, mtype: int, name: str, mid: int, *, pose=None, scale=(1.0, 1.0, 1.0),
+            rgba=(0.5, 0.5, 0.5, 1.0), points=(), text: str = "") -> dict[str, Any]:
+    if pose is None:
+        pose = np.eye(4)
+    return {
+        "header": _header(ns, "base"),
+        "ns": name,
+        "id": int(mid),
+        "type": int(mtype),
+        "action": 0,
+        "pose": {"position": _point(pose[:3, 3]), "orientation": _quat(pose[:3, :3])},
+        "scale": {"x": float(scale[0]), "y": float(scale[1]), "z": float(scale[2])},
+        "color": _color(rgba[:3], rgba[3]),
+        "lifetime": {"sec": 0, "nanosec": 0},
+        "frame_locked": False,
+        "points": [_point(p) for p in points],
+        "colors": [],
+        "texture_resource": "",
+        "texture": {"header": _header(0, ""), "format": "", "data": b""},
+        "uv_coordinates": [],
+        "text": text,
+        "mesh_resource": "",
+        "mesh_file": {"filename": "", "data": b""},
+        "mesh_use_embedded_materials": False,
+    }
+
+
+def _point_cloud(ns: int, data: FitData) -> dict[str, Any]:
+    p = np.asarray(data.points_base, dtype=np.float64)
+    m = p.shape[0]
+    lab = data.labels
+    rgb = np.array([colour(int(i)) for i in lab]).reshape(-1, 3) if m else np.zeros((0, 3))
+    rgb8 = np.clip(np.round(rgb * 255), 0, 255).astype(np.uint32)
+    packed = (rgb8[:, 0] << 16) | (rgb8[:, 1] << 8) | rgb8[:, 2]
+    dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("normal_x", "<f4"),
+                      ("normal_y", "<f4"), ("normal_z", "<f4"), ("surface", "<i4"),
+                      ("rgb", "<u4")])
+    rec = np.zeros(m, dtype=dtype)
+    for k, name in enumerate(("x", "y", "z")):
+        rec[name] = p[:, k]
+        rec["normal_" + name] = data.normals_base[:, k]
+    rec["surface"] = lab
+    rec["rgb"] = packed
+    fields = [{"name": n, "offset": int(dtype.fields[n][1]), "datatype": _FLOAT32, "count": 1}
+              for n in ("x", "y", "z", "normal_x", "normal_y", "normal_z")]
+    fields.append({"name": "surface", "offset": int(dtype.fields["surface"][1]),
+                   "datatype": _INT32, "count": 1})
+    # rgb packed in a float32 field, as PCL and RViz expect
+    fields.append({"name": "rgb", "offset": int(dtype.fields["rgb"][1]),
+                   "datatype": _FLOAT32, "count": 1})
+    return {
+        "header": _header(ns, "base"),
+        "height": 1,
+        "width": int(m),
+        "fields": fields,
+        "is_bigendian": False,
+        "point_step": int(dtype.itemsize),
+        "row_step": int(dtype.itemsize * m),
+        "data": rec.tobytes(),
+        "is_dense": True,
+    }
+
+
+def _surface_markers(ns: int, data: FitData, report: Mapping[str, Any]) -> list[dict[str, Any]]:
+    from surfid.report.mesh import surface_meshes
+
+    markers = []
+    for i, (name, mesh) in enumerate(surface_meshes(data, report)):
+        rgb = colour(i)
+        tri = np.asarray(mesh.vertices)[np.asarray(mesh.faces).reshape(-1)]
+        markers.append(_marker(ns, _TRIANGLE_LIST, f"surface/{name}", 0, rgba=(*rgb, 0.6),
+                               points=tri))
+        model = data.fits[i].model
+        pts = data.inlier_points(i)
+        if isinstance(model, Cylinder):
+            f = model.frame(pts)
+            z = (pts - f[:3, 3]) @ f[:3, 2]
+            pose = f.copy()
+            pose[:3, 3] = f[:3, 3] + 0.5 * (z.min() + z.max()) * f[:3, 2]
+            length = max(float(np.ptp(z)), 1e-3)
+            d = 2.0 * model.radius
+            markers.append(_marker(ns, _CYLINDER, f"primitive/{name}", 1, pose=pose,
+                                   scale=(d, d, length), rgba=(*rgb, 0.25)))
+        elif isinstance(model, Sphere):
+            pose = np.eye(4)
+            pose[:3, 3] = model.center
+            d = 2.0 * model.radius
+            markers.append(_marker(ns, _SPHERE, f"primitive/{name}", 1, pose=pose,
+                                   scale=(d, d, d), rgba=(*rgb, 0.25)))
+    ok = np.all(np.isfinite(data.tcp_base), axis=1)
+    idx = np.flatnonzero(ok)
+    if idx.size >= 2:
+        step = max(1, idx.size // 5000)
+        markers.append(_marker(ns, _LINE_STRIP, "tcp_path", 0, scale=(0.001, 0.0, 0.0),
+                               rgba=(0.35, 0.35, 0.35, 0.8), points=data.tcp_base[idx[::step]]))
+    return markers
+
+
+def _arrow_markers(ns: int, data: FitData) -> list[dict[str, Any]]:
+    m = data.points_base.shape[0]
+    if m == 0:
+        return []
+    idx = np.unique(np.linspace(0, m - 1, min(MAX_ARROWS, m)).round().astype(int))
+    lab = data.labels
+    out = []
+    for k, j in enumerate(idx):
+        start = data.points_base[j]
+        end = start + ARROW_M_PER_N * data.force_base[j]
+        rgb = colour(int(lab[j]))
+        out.append(_marker(ns, _ARROW, "contact_force", k, scale=(0.0015, 0.004, 0.006),
+                           rgba=(*rgb, 0.9), points=[start, end]))
+    return out
+
+
+def run_time_offsets(data: FitData, gap: float = 1.0) -> dict[int, float]:
+    """Offset [s] added to each run's times so that runs follow one another.
+
+    The first run keeps its times; a later run that would start before the
+    previous one ended plus ``gap`` is shifted to start there.
+    """
+    offsets: dict[int, float] = {}
+    t_next = None
+    for r in sorted({int(x) for x in np.unique(data.run)}):
+        t = data.t[data.run == r]
+        off = 0.0 if t_next is None else max(0.0, t_next - float(t[0]))
+        offsets[r] = off
+        t_next = float(t[-1]) + off + gap
+    return offsets
+
+
+def _ns(t: float) -> int:
+    return max(int(round(t * 1e9)), 0)
+
+
+def write_scene(path: str | Path, report: Mapping[str, Any], data: FitData) -> Path:
+    """Write ``scene.mcap`` (see the module docstring) and return its path.
+
+    Parameters
+    ----------
+    path : path-like
+    report : mapping
+        ``report.json`` (surface names and object frames).
+    data : FitData
+        Needs ``data.robot`` for the arm's frames (without it ``/tf`` is
+        left out).
+
+    Returns
+    -------
+    Path
+    """
+    from mcap_ros2.writer import Writer
+
+    path = Path(path)
+    offsets = run_time_offsets(data)
+    t_glob = data.t + np.array([offsets[int(r)] for r in data.run]) if data.t.size else data.t
+    t0 = float(np.nanmin(t_glob)) if t_glob.size else 0.0
+    if t0 < 0.0:  # ROS time cannot be negative: start the file at the epoch
+        t_glob = t_glob - t0
+        t0 = 0.0
+    ns0 = _ns(t0)
+    with open(path, "wb") as fh:
+        writer = Writer(fh)
+        schemas = {name: writer.register_msgdef(name, text) for name, text in SCHEMAS.items()}
+        robot = data.robot
+        statics = []
+        if robot is not None:
+            statics.append(_transform(ns0, "flange", "sensor", robot.sensor.sensor2flange()))
+        for s in report.get("surfaces", []):
+            fr = s.get("frame")
+            if fr:
+                statics.append(_transform(ns0, "base", fr.get("name", s["name"]),
+                                          np.asarray(fr["matrix"], dtype=np.float64)))
+        writer.write_message("/tf_static", schemas[TF_MESSAGE], {"transforms": statics},
+                             log_time=ns0, publish_time=ns0)
+        if robot is not None:
+            _write_tf(writer, schemas[TF_MESSAGE], data, robot, t_glob)
+        writer.write_message("/contacts", schemas[POINT_CLOUD2], _point_cloud(ns0, data),
+                             log_time=ns0, publish_time=ns0)
+        writer.write_message("/surfaces", schemas[MARKER_ARRAY],
+                             {"markers": _surface_markers(ns0, data, report)},
+                             log_time=ns0, publish_time=ns0)
+        writer.write_message("/contact_forces", schemas[MARKER_ARRAY],
+                             {"markers": _arrow_markers(ns0, data)},
+                             log_time=ns0, publish_time=ns0)
+        writer.finish()
+    return path
+
+
+def _write_tf(writer, schema, data: FitData, robot, t_glob: NDArray[np.float64]) -> None:
+    from surfid.robot import forward_kinematics, tcp2sensor
+
+    ok = np.all(np.isfinite(data.q), axis=1)
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return
+    # decimate to TF_RATE_HZ
+    keep, last = [], -np.inf
+    for j in idx:
+        if t_glob[j] - last >= 1.0 / TF_RATE_HZ - 1e-9:
+            keep.append(j)
+            last = t_glob[j]
+    keep = np.array(keep)
+    f2b = forward_kinematics(robot, data.q[keep], "flange")
+    quats = quaternion_from_matrix(f2b[:, :3, :3])
+    force = np.nan_to_num(np.maximum(data.normal_force[keep], 0.0))
+    t2s = tcp2sensor(robot, force / robot.tool.spring_constant)
+    ident = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+    for k, j in enumerate(keep):
+        ns = _ns(float(t_glob[j]))
+        stamp = _header(ns, "base")
+        qx, qy, qz, qw = quats[k]
+        p = f2b[k, :3, 3]
+        msg = {"transforms": [
+            {"header": stamp, "child_frame_id": "flange",
+             "transform": {"translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+                           "rotation": {"x": float(qx), "y": float(qy), "z": float(qz),
+                                        "w": float(qw)}}},
+            {"header": _header(ns, "sensor"), "child_frame_id": "tcp",
+             "transform": {"translation": {"x": 0.0, "y": 0.0, "z": float(t2s[k, 2, 3])},
+                           "rotation": ident}},
+        ]}
+        writer.write_message("/tf", schema, msg, log_time=ns, publish_time=ns, sequence=k)

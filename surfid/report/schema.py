@@ -1,0 +1,549 @@
+"""The ``report.json`` schema (JSON Schema draft 2020-12) and the surface entries.
+
+:data:`REPORT_SCHEMA` is the schema of ``report.json``, versioned by
+:data:`SCHEMA_VERSION` (``MAJOR.MINOR``: a minor bump only adds optional
+fields; anything that changes or removes a field bumps the major). The file
+``docs/report.schema.json`` is this dict, written by :func:`schema_json`
+(a test checks they agree); every field is described in ``docs/report.md``.
+
+:func:`surface_entry` turns a :class:`surfid.fit.SurfaceFit` into the JSON
+entry of one surface: parameters in the base frame (SI), their standard
+errors propagated from the fit's covariance, the probed extent and the object
+frame (:func:`surfid.workcell.object_frame`). Non-finite numbers (undetermined
+standard errors) are written as ``null``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from surfid.errors import SurfidError
+from surfid.geometry import Cylinder, Plane, Primitive, Sphere
+
+__all__ = [
+    "REPORT_SCHEMA",
+    "SCHEMA_VERSION",
+    "ReportSchemaError",
+    "json_safe",
+    "schema_json",
+    "surface_entry",
+    "surface_stderr",
+    "validate_report",
+]
+
+SCHEMA_VERSION = "1.0"
+"""Version of the ``report.json`` layout."""
+
+
+class ReportSchemaError(SurfidError, ValueError):
+    """A report does not follow :data:`REPORT_SCHEMA` (names the JSON path)."""
+
+
+# --------------------------------------------------------------------------
+# the schema
+
+
+def _num(desc: str, nullable: bool = False) -> dict[str, Any]:
+    return {"type": ["number", "null"] if nullable else "number", "description": desc}
+
+
+def _vec3(desc: str, nullable: bool = False) -> dict[str, Any]:
+    return {"type": "array", "items": {"type": ["number", "null"] if nullable else "number"},
+            "minItems": 3, "maxItems": 3, "description": desc}
+
+
+_STR = {"type": "string"}
+_INT0 = {"type": "integer", "minimum": 0}
+
+_NOTE = {
+    "type": "object",
+    "description": "One repair, skip or doubt met by a processing step.",
+    "required": ["kind", "message", "step"],
+    "properties": {
+        "kind": {"enum": ["repair", "skip", "gap", "invalid", "split", "warning", "info"]},
+        "message": _STR,
+        "step": _STR,
+        "line": {"type": ["integer", "null"]},
+        "count": {"type": "integer"},
+    },
+}
+
+_FRAME = {
+    "type": "object",
+    "description": "Object frame of the surface in the robot base frame (docs/fit.md).",
+    "required": ["name", "matrix", "position_m", "quaternion_xyzw", "position_stderr_m",
+                 "rotation_stderr_rad", "free_axes"],
+    "properties": {
+        "name": _STR,
+        "kind": _STR,
+        "matrix": {"type": "array", "minItems": 4, "maxItems": 4,
+                   "items": {"type": "array", "items": {"type": "number"},
+                             "minItems": 4, "maxItems": 4}},
+        "position_m": _vec3("origin in the base frame [m]"),
+        "quaternion_xyzw": {"type": "array", "items": {"type": "number"},
+                            "minItems": 4, "maxItems": 4},
+        "position_stderr_m": _vec3("along the object's x, y, z axes [m]; null = free", True),
+        "rotation_stderr_rad": _vec3("about the object's x, y, z axes [rad]; null = free", True),
+        "free_axes": {"type": "array", "items": {"enum": ["x", "y", "z", "rx", "ry", "rz"]}},
+    },
+}
+
+_EXTENT = {
+    "type": "object",
+    "description": "The probed region of the surface (inliers).",
+    "required": ["centroid_m", "bbox_min_m", "bbox_max_m"],
+    "properties": {
+        "centroid_m": _vec3("[m]"),
+        "bbox_min_m": _vec3("[m]"),
+        "bbox_max_m": _vec3("[m]"),
+        "size_x_m": _num("plane: extent along the frame's x axis [m]"),
+        "size_y_m": _num("plane: extent along the frame's y axis [m]"),
+        "angle_rad": _num("cylinder: probed angle about the axis [rad]"),
+        "length_m": _num("cylinder: probed length along the axis [m]"),
+        "half_angle_rad": _num("sphere: half-angle of the probed cap [rad]"),
+    },
+}
+
+_COMMON_SURFACE = {
+    "id": _INT0,
+    "name": _STR,
+    "kind": {"enum": ["plane", "cylinder", "sphere"]},
+    "n_inliers": _INT0,
+    "rms_m": _num("RMS orthogonal distance of the inliers [m]"),
+    "normal_rms_rad": _num("RMS angle between measured and model normals [rad]"),
+    "sigma_d_m": _num("distance noise used as weight [m]"),
+    "sigma_n_rad": _num("normal noise per axis used as weight [rad]"),
+    "bic": _num("robust BIC of the selected model"),
+    "stderr_inflation": _num("factor applied to the covariance for correlated residuals"),
+    "poorly_determined": {"type": "array", "items": _STR},
+    "extent": {"$ref": "#/$defs/extent"},
+    "frame": {"$ref": "#/$defs/frame"},
+    "local": {"type": "object"},
+    "residuals": {"type": "object"},
+    "nominal": {"type": ["object", "null"]},
+}
+
+_COMMON_REQUIRED = ["id", "name", "kind", "n_inliers", "rms_m", "stderr", "extent",
+                    "poorly_determined", "frame"]
+
+_PLANE = {
+    "type": "object",
+    "required": [*_COMMON_REQUIRED, "normal", "point_m", "offset_m"],
+    "properties": {
+        **_COMMON_SURFACE,
+        "kind": {"const": "plane"},
+        "normal": _vec3("unit normal pointing out of the material, towards the tool"),
+        "point_m": _vec3("probed centroid projected onto the plane [m]"),
+        "offset_m": _num("offset of n·x = offset [m]"),
+        "stderr": {
+            "type": "object",
+            "required": ["normal", "normal_angle_rad", "point_m", "offset_m"],
+            "properties": {
+                "normal": _vec3("per component", True),
+                "normal_angle_rad": _num("RMS angular error of the normal [rad]", True),
+                "point_m": _vec3("per base component [m]", True),
+                "offset_m": _num("[m]", True),
+            },
+        },
+    },
+}
+
+_CYLINDER = {
+    "type": "object",
+    "required": [*_COMMON_REQUIRED, "axis_point_m", "axis_direction", "radius_m"],
+    "properties": {
+        **_COMMON_SURFACE,
+        "kind": {"const": "cylinder"},
+        "axis_point_m": _vec3("axis point closest to the inliers' centroid [m]"),
+        "axis_direction": _vec3("unit axis direction (largest component positive)"),
+        "radius_m": _num("[m]"),
+        "stderr": {
+            "type": "object",
+            "required": ["axis_direction", "axis_angle_rad", "axis_point_m",
+                         "axis_position_m", "radius_m"],
+            "properties": {
+                "axis_direction": _vec3("per component", True),
+                "axis_angle_rad": _num("RMS angular error of the axis [rad]", True),
+                "axis_point_m": _vec3("per base component [m]", True),
+                "axis_position_m": _num("RMS error of the axis position across it [m]", True),
+                "radius_m": _num("[m]", True),
+            },
+        },
+    },
+}
+
+_SPHERE = {
+    "type": "object",
+    "required": [*_COMMON_REQUIRED, "center_m", "radius_m"],
+    "properties": {
+        **_COMMON_SURFACE,
+        "kind": {"const": "sphere"},
+        "center_m": _vec3("[m]"),
+        "radius_m": _num("[m]"),
+        "stderr": {
+            "type": "object",
+            "required": ["center_m", "radius_m"],
+            "properties": {
+                "center_m": _vec3("per base component [m]", True),
+                "radius_m": _num("[m]", True),
+            },
+        },
+    },
+}
+
+REPORT_SCHEMA: dict[str, Any] = {
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$id": "urn:surfid:report:1",
+    "title": "surfid fit report (report.json)",
+    "description": ("Surfaces identified by `surfid fit` from one probing log, with "
+                    "provenance. SI units, robot base frame. See docs/report.md."),
+    "type": "object",
+    "required": ["schema_version", "surfid_version", "input", "robot", "payload",
+                 "contact", "surfaces", "warnings"],
+    "properties": {
+        "schema_version": {"type": "string", "pattern": r"^1\.[0-9]+$"},
+        "surfid_version": _STR,
+        "created_utc": _STR,
+        "input": {
+            "type": "object",
+            "required": ["path", "sha256", "format"],
+            "properties": {
+                "path": _STR,
+                "sha256": {"type": "string", "pattern": "^([0-9a-f]{64})?$"},
+                "format": _STR,
+                "size_bytes": _INT0,
+                "runs": {"type": "array", "items": {"type": "object"}},
+            },
+        },
+        "robot": {
+            "type": "object",
+            "required": ["name", "description"],
+            "properties": {
+                "name": _STR,
+                "source": _STR,
+                "placeholders": {"type": "array", "items": _STR},
+                "toml_sha256": _STR,
+                "description": {"type": "object"},
+            },
+        },
+        "payload": {
+            "type": "object",
+            "required": ["mass_kg", "cog_m"],
+            "properties": {
+                "mass_kg": _num("[kg]"),
+                "cog_m": _vec3("centre of gravity in the sensor frame S [m]"),
+                "gravity_m_s2": _num("[m/s²]"),
+                "frame": _STR,
+                "source": _STR,
+            },
+        },
+        "settings": {"type": "object"},
+        "wrench": {"type": "object"},
+        "contact": {
+            "type": "object",
+            "required": ["segments", "n_samples"],
+            "properties": {
+                "segments": {
+                    "type": "array",
+                    "description": "[t_start, t_end] of each contact [s]",
+                    "items": {"type": "array", "items": {"type": "number"},
+                              "minItems": 2, "maxItems": 2},
+                },
+                "segment_runs": {"type": "array", "items": _INT0},
+                "n_samples": _INT0,
+                "n_in_contact": _INT0,
+                "n_used": _INT0,
+                "n_points": _INT0,
+                "thresholds": {"type": "object"},
+                "normals": {
+                    "type": "object",
+                    "required": ["estimator"],
+                    "properties": {
+                        "estimator": _STR,
+                        "disagreement_rad": {"type": ["object", "null"]},
+                    },
+                },
+            },
+        },
+        "surfaces": {"type": "array", "items": {"$ref": "#/$defs/surface"}},
+        "nominal": {"type": ["object", "null"]},
+        "warnings": {"type": "array", "items": {"$ref": "#/$defs/note"}},
+        "outputs": {"type": "array", "items": _STR},
+        "timing_s": {"type": "object", "additionalProperties": {"type": "number"}},
+    },
+    "$defs": {
+        "note": _NOTE,
+        "frame": _FRAME,
+        "extent": _EXTENT,
+        "plane": _PLANE,
+        "cylinder": _CYLINDER,
+        "sphere": _SPHERE,
+        "surface": {"oneOf": [{"$ref": "#/$defs/plane"}, {"$ref": "#/$defs/cylinder"},
+                              {"$ref": "#/$defs/sphere"}]},
+    },
+}
+"""JSON Schema (draft 2020-12) of ``report.json``."""
+
+
+def schema_json() -> str:
+    """:data:`REPORT_SCHEMA` as the text of ``docs/report.schema.json``."""
+    return json.dumps(REPORT_SCHEMA, indent=2, ensure_ascii=False) + "\n"
+
+
+def validate_report(report: Mapping[str, Any]) -> None:
+    """Check ``report`` against :data:`REPORT_SCHEMA` (needs ``jsonschema``).
+
+    Raises
+    ------
+    ReportSchemaError
+        On the first violation, naming its JSON path; or if ``jsonschema`` is
+        not installed.
+    """
+    try:
+        import jsonschema
+    except ImportError as err:  # pragma: no cover - a test dependency
+        raise ReportSchemaError("validating a report needs the jsonschema package "
+                                "(pip install jsonschema)") from err
+    validator = jsonschema.Draft202012Validator(REPORT_SCHEMA)
+    errors = sorted(validator.iter_errors(report), key=lambda e: list(e.absolute_path))
+    if errors:
+        e = errors[0]
+        where = "/".join(str(p) for p in e.absolute_path) or "(top)"
+        raise ReportSchemaError(f"report.json: {where}: {e.message}")
+
+
+# --------------------------------------------------------------------------
+# surface entries
+
+
+def json_safe(x: Any) -> Any:
+    """Numpy values to plain Python, non-finite floats to None, recursively.
+
+    Examples
+    --------
+    >>> json_safe({"a": np.array([1.0, np.inf]), "b": (np.int64(2),)})
+    {'a': [1.0, None], 'b': [2]}
+    """
+    if isinstance(x, Mapping):
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
+    if isinstance(x, list | tuple):
+        return [json_safe(v) for v in x]
+    if isinstance(x, np.bool_ | bool):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, float | np.floating):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    return x
+
+
+def _global_params(model: Primitive, centroid: NDArray[np.float64], ref_axis=None):
+    """Flat vector of the reported base-frame parameters of ``model``."""
+    if isinstance(model, Plane):
+        n = model.normal
+        point = centroid - (n @ centroid - model.offset) * n
+        return np.concatenate([n, [model.offset], point])
+    if isinstance(model, Cylinder):
+        a = model.axis_direction
+        if ref_axis is not None and a @ ref_axis < 0.0:
+            a = -a
+        p = model.axis_point + ((centroid - model.axis_point) @ a) * a
+        return np.concatenate([a, p, [model.radius]])
+    if isinstance(model, Sphere):
+        return np.concatenate([model.center, [model.radius]])
+    raise TypeError(f"model: expected Plane, Cylinder or Sphere, got {type(model).__name__}")
+
+
+def surface_stderr(
+    model: Primitive,
+    centroid: ArrayLike,
+    covariance: ArrayLike,
+    fit_frame: ArrayLike,
+) -> dict[str, Any]:
+    """Standard errors of the reported base-frame parameters.
+
+    Propagates the covariance of the fit's local parameters (relative to
+    ``fit_frame``) to the reported parameters by a central-difference
+    Jacobian: ``C_global = J C_local Jᵀ``. Undetermined local parameters
+    (infinite variance) make every parameter that depends on them infinite.
+
+    Parameters
+    ----------
+    model : Plane, Cylinder or Sphere
+    centroid : array-like, shape (3,)
+        Centroid of the inliers [m] (defines ``point_m`` / ``axis_point_m``).
+    covariance : array-like, shape (k, k)
+        :attr:`surfid.fit.SurfaceFit.covariance`.
+    fit_frame : array-like, shape (4, 4)
+        :attr:`surfid.fit.SurfaceFit.frame`.
+
+    Returns
+    -------
+    dict
+        Keys as in the ``stderr`` object of ``docs/report.md`` (inf where
+        undetermined).
+    """
+    from surfid.fit.local import local_parameters, model_from_local
+    from surfid.workcell import local_jacobian, propagate
+
+    c = np.asarray(centroid, dtype=np.float64).reshape(3)
+    cov = np.asarray(covariance, dtype=np.float64)
+    frame = np.asarray(fit_frame, dtype=np.float64)
+    kind = model.kind
+    theta0 = local_parameters(model, frame)
+    ref = model.axis_direction if isinstance(model, Cylinder) else None
+    g0 = _global_params(model, c, ref)
+
+    def g(theta):
+        return _global_params(model_from_local(kind, theta0 + theta, frame), c, ref) - g0
+
+    cg = propagate(local_jacobian(g, cov.shape[0]), cov)
+    var = np.diag(cg)
+    se = np.sqrt(np.where(np.isfinite(var), np.maximum(var, 0.0), np.inf))
+    if kind == "plane":
+        return {
+            "normal": se[0:3].tolist(),
+            "normal_angle_rad": float(np.sqrt(np.sum(var[0:3]))),
+            "offset_m": float(se[3]),
+            "point_m": se[4:7].tolist(),
+        }
+    if kind == "cylinder":
+        a = g0[0:3]
+        cp = cg[3:6, 3:6]
+        proj = np.eye(3) - np.outer(a, a)
+        return {
+            "axis_direction": se[0:3].tolist(),
+            "axis_angle_rad": float(np.sqrt(np.sum(var[0:3]))),
+            "axis_point_m": se[3:6].tolist(),
+            "axis_position_m": float(np.sqrt(max(float(np.trace(proj @ cp @ proj)), 0.0)))
+            if np.all(np.isfinite(cp)) else math.inf,
+            "radius_m": float(se[6]),
+        }
+    return {"center_m": se[0:3].tolist(), "radius_m": float(se[3])}
+
+
+def _extent(fit, points: NDArray[np.float64]) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "centroid_m": points.mean(axis=0).tolist(),
+        "bbox_min_m": points.min(axis=0).tolist(),
+        "bbox_max_m": points.max(axis=0).tolist(),
+    }
+    rename = {"size_x": "size_x_m", "size_y": "size_y_m", "angle": "angle_rad",
+              "length": "length_m", "half_angle": "half_angle_rad"}
+    for k, v in dict(fit.extent).items():
+        out[rename.get(k, k)] = float(v)
+    return out
+
+
+def orient_plane_to_tool(model: Plane, points: ArrayLike, tool_points: ArrayLike) -> tuple[Plane, bool]:
+    """Flip a plane's normal if the tool (tip-ball centres) lies behind it.
+
+    Returns the plane whose normal points towards the mean of
+    ``tool_points`` and whether it was flipped.
+    """
+    t = np.asarray(tool_points, dtype=np.float64).reshape(-1, 3)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    side = float(np.mean((t - p.mean(axis=0)) @ model.normal)) if t.size else 1.0
+    if side < 0.0:
+        return Plane(normal=-model.normal, offset=-model.offset), True
+    return model, False
+
+
+def surface_entry(
+    fit: Any,
+    points: ArrayLike,
+    normals: ArrayLike | None = None,
+    *,
+    index: int = 0,
+    name: str | None = None,
+    nominal: Mapping[str, Any] | None = None,
+    source: str = "",
+) -> dict[str, Any]:
+    """The ``report.json`` entry of one fitted surface.
+
+    Parameters
+    ----------
+    fit : surfid.fit.SurfaceFit
+    points : array-like, shape (n, 3)
+        All contact points [m]; ``fit.inliers`` selects the surface's.
+    normals : array-like, shape (n, 3), optional
+        The measured normals, for the residual summary.
+    index : int
+        Position in the report's ``surfaces`` list.
+    name : str, optional
+        Default ``"<kind>_<index>"``.
+    nominal : mapping, optional
+        Deviation from the nominal (:func:`surfid.workcell.compare_to_nominal`).
+    source : str, optional
+        Provenance for the object frame.
+
+    Returns
+    -------
+    dict
+        JSON-ready (non-finite values as None).
+    """
+    from surfid.fit.local import residuals
+    from surfid.workcell import object_frame
+
+    x = np.asarray(points, dtype=np.float64)
+    inl = np.asarray(fit.inliers, dtype=bool)
+    xi = x[inl]
+    model = fit.model
+    centroid = xi.mean(axis=0)
+    name = name or f"{model.kind}_{index}"
+    entry: dict[str, Any] = {
+        "id": int(index),
+        "name": name,
+        "kind": model.kind,
+        "n_inliers": int(fit.n_inliers),
+        "rms_m": float(fit.rms_m),
+        "normal_rms_rad": float(fit.normal_rms_rad),
+        "sigma_d_m": float(fit.sigma_d),
+        "sigma_n_rad": float(fit.sigma_n),
+        "bic": float(fit.bic),
+    }
+    if isinstance(model, Plane):
+        point = centroid - (model.normal @ centroid - model.offset) * model.normal
+        entry.update(normal=model.normal.tolist(), point_m=point.tolist(),
+                     offset_m=float(model.offset))
+    elif isinstance(model, Cylinder):
+        a = model.axis_direction
+        p = model.axis_point + ((centroid - model.axis_point) @ a) * a
+        entry.update(axis_point_m=p.tolist(), axis_direction=a.tolist(),
+                     radius_m=float(model.radius))
+    else:
+        entry.update(center_m=model.center.tolist(), radius_m=float(model.radius))
+    entry["stderr"] = surface_stderr(model, centroid, fit.covariance, fit.frame)
+    entry["extent"] = _extent(fit, xi)
+    entry["poorly_determined"] = list(fit.poorly_determined)
+    frame = object_frame(model, xi, name=name, covariance=fit.covariance,
+                         fit_frame=fit.frame, source=source)
+    entry["frame"] = frame.to_dict()
+    entry["local"] = {
+        "param_names": list(fit.param_names),
+        "stderr": dict(fit.stderr),
+        "covariance": np.asarray(fit.covariance).tolist(),
+        "frame": np.asarray(fit.frame).tolist(),
+    }
+    if normals is not None:
+        d, cos = residuals(model, xi, np.asarray(normals, dtype=np.float64)[inl])
+        ang = np.arccos(np.clip(cos, -1.0, 1.0))
+        entry["residuals"] = {
+            "distance_m": {"mean": float(np.mean(d)), "std": float(np.std(d)),
+                           "p95_abs": float(np.percentile(np.abs(d), 95)),
+                           "max_abs": float(np.max(np.abs(d)))},
+            "normal_angle_rad": {"median": float(np.median(ang)),
+                                 "p95": float(np.percentile(ang, 95)),
+                                 "max": float(np.max(ang))},
+        }
+    entry["nominal"] = None if nominal is None else dict(nominal)
+    return json_safe(entry)

@@ -1,0 +1,134 @@
+"""scene.mcap: valid MCAP (mcapcheck), readable by rosbags, content matches the report."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+GO = shutil.which("go") or ("/usr/local/go/bin/go" if Path("/usr/local/go/bin/go").exists() else None)
+
+
+@pytest.fixture(scope="session")
+def mcapcheck(repo_dir, tmp_path_factory):
+    src = repo_dir.parent / "shared" / "tools" / "mcapcheck"
+    if not src.is_dir():
+        pytest.skip(f"mcapcheck sources not found at {src}")
+    if GO is None:
+        pytest.skip("go is not installed: cannot build the mcapcheck validator")
+    exe = tmp_path_factory.mktemp("mcapcheck") / "mcapcheck"
+    proc = subprocess.run([GO, "build", "-o", str(exe), "."], cwd=src, capture_output=True,
+                          text=True, env={**__import__("os").environ, "GOFLAGS": "-mod=mod"},
+                          timeout=300)
+    if proc.returncode != 0:
+        pytest.fail(f"building mcapcheck failed:\n{proc.stderr}")
+    return exe
+
+
+def _messages(path):
+    from rosbags.highlevel import AnyReader
+
+    out: dict[str, list] = {}
+    with AnyReader([Path(path)]) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        for conn, _, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    return conns, out
+
+
+@pytest.mark.parametrize("which", ["fitted", "fitted_sphere"])
+def test_mcapcheck_accepts_the_scene(which, request, mcapcheck):
+    result, _, _ = request.getfixturevalue(which)
+    proc = subprocess.run([str(mcapcheck), str(result.outdir / "scene.mcap")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "RESULT: OK" in proc.stdout
+    assert 'profile="ros2"' in proc.stdout
+
+
+def test_rosbags_reads_topics_and_types(fitted):
+    pytest.importorskip("rosbags")
+    result, report, _ = fitted
+    conns, msgs = _messages(result.outdir / "scene.mcap")
+    assert {t: c.msgtype for t, c in conns.items()} == {
+        "/tf_static": "tf2_msgs/msg/TFMessage",
+        "/tf": "tf2_msgs/msg/TFMessage",
+        "/contacts": "sensor_msgs/msg/PointCloud2",
+        "/surfaces": "visualization_msgs/msg/MarkerArray",
+        "/contact_forces": "visualization_msgs/msg/MarkerArray",
+    }
+    # point cloud: x, y, z, normals and the surface label of every contact point
+    cloud = msgs["/contacts"][0]
+    names = [f.name for f in cloud.fields]
+    assert names == ["x", "y", "z", "normal_x", "normal_y", "normal_z", "surface", "rgb"]
+    dtype = np.dtype([(n, "<i4" if n == "surface" else "<u4" if n == "rgb" else "<f4")
+                      for n in names])
+    rec = np.frombuffer(bytes(cloud.data), dtype=dtype)
+    assert cloud.width == report["contact"]["n_points"] == rec.size
+    xyz = np.column_stack([rec["x"], rec["y"], rec["z"]])
+    np.testing.assert_allclose(xyz, result.data.points_base, atol=1e-4)
+    np.testing.assert_array_equal(rec["surface"], result.data.labels)
+    assert cloud.header.frame_id == "base"
+    # object frames on /tf_static match the report
+    static = {t.child_frame_id: t for t in msgs["/tf_static"][0].transforms}
+    for s in report["surfaces"]:
+        tr = static[s["frame"]["name"]]
+        q = tr.transform.rotation
+        np.testing.assert_allclose([q.x, q.y, q.z, q.w], s["frame"]["quaternion_xyzw"], atol=1e-12)
+        p = tr.transform.translation
+        np.testing.assert_allclose([p.x, p.y, p.z], s["frame"]["position_m"], atol=1e-12)
+    assert static["sensor"].header.frame_id == "flange"
+    # dynamic arm frames
+    first = msgs["/tf"][0].transforms
+    assert [(t.header.frame_id, t.child_frame_id) for t in first] == [("base", "flange"),
+                                                                     ("sensor", "tcp")]
+    # markers: a triangle list per surface (+ the TCP path), arrows for the forces
+    markers = msgs["/surfaces"][0].markers
+    tri = [m for m in markers if m.type == 11]
+    assert len(tri) == len(report["surfaces"])
+    assert len(tri[0].points) % 3 == 0 and len(tri[0].points) > 0
+    assert any(m.type == 4 and m.ns == "tcp_path" for m in markers)
+    arrows = msgs["/contact_forces"][0].markers
+    assert arrows and all(m.type == 0 and len(m.points) == 2 for m in arrows)
+    # arrows point out of the material, along the contact force on the tool
+    n = np.asarray(report["surfaces"][0]["normal"])
+    d = np.array([[a.points[1].x - a.points[0].x, a.points[1].y - a.points[0].y,
+                   a.points[1].z - a.points[0].z] for a in arrows])
+    assert np.all(d @ n > 0.02)  # 4 N at 10 mm per N
+
+
+def test_sphere_has_a_sphere_marker(fitted_sphere):
+    pytest.importorskip("rosbags")
+    result, report, _ = fitted_sphere
+    _, msgs = _messages(result.outdir / "scene.mcap")
+    spheres = [m for m in msgs["/surfaces"][0].markers if m.type == 2]
+    assert len(spheres) == 1
+    s = report["surfaces"][0]
+    np.testing.assert_allclose(spheres[0].scale.x, 2 * s["radius_m"], rtol=1e-12)
+    pos = spheres[0].pose.position
+    np.testing.assert_allclose([pos.x, pos.y, pos.z], s["center_m"], atol=1e-12)
+
+
+def test_schemas_match_ros2_humble_definitions():
+    """Our hand-written ros2msg texts have the fields of ROS 2 Humble's messages."""
+    rosbags = pytest.importorskip("rosbags.typesys")
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+    from surfid.report.scene_mcap import SCHEMAS
+
+    humble = get_typestore(Stores.ROS2_HUMBLE)
+    for name, text in SCHEMAS.items():
+        parts = text.split("=" * 80 + "\n")
+        ours = dict(get_types_from_msg(parts[0], name))
+        for dep in parts[1:]:
+            header, body = dep.split("\n", 1)
+            dep_name = header.removeprefix("MSG: ")
+            pkg, typ = dep_name.split("/")
+            ours.update(get_types_from_msg(body, f"{pkg}/msg/{typ}"))
+        for typename, (_, fields) in ours.items():
+            want = humble.fielddefs[typename][1]
+            assert [f[0] for f in fields] == [f[0] for f in want], typename
+    del rosbags
