@@ -1,0 +1,233 @@
+"""The JR3 wrist sensor in simulation: true wrench, gravity, zeroing, noise, drift.
+
+What the simulated sensor reports, in the right-handed frame S [N, N·m],
+moments about S's origin (the conventions of :mod:`surfid.wrench`):
+
+.. math::
+
+    w = w_{contact} + w_{gravity}(q) - w_{gravity}(q_{reset}) + b(t) + e(t)
+
+- ``w_contact``: the contact forces on the ball with their moments about S
+  (:mod:`surfid.sim.physics`);
+- ``w_gravity(q) = [m R^T g; cog x m R^T g]``: the payload (7 kg, COG 139 mm
+  out on z_S) at its centre of gravity; the true payload may differ from the
+  robot file's (calibration tests);
+- ``w_gravity(q_reset)``: the reading at the reset pose, subtracted when the
+  sensor was zeroed (thesis 3.4);
+- ``b(t)``: a slow bias drift, an Ornstein-Uhlenbeck process per component
+  starting at zero when the sensor is reset (stationary standard deviation
+  ``drift_*_sigma``, correlation time ``drift_time``);
+- ``e(t)``: white noise per sample (``force_sigma``, ``moment_sigma``) at the
+  sensor's output rate.
+
+The result is clipped to the measuring range. The raw left-handed axes and
+N·dm are applied by the log writers, not here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from surfid.robot.model import Payload, RobotModel
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SensorNoise:
+    """Noise of the simulated JR3 (defaults resemble the thesis' "very big" noise).
+
+    Attributes
+    ----------
+    force_sigma : float
+        White noise per force component and sample [N]. The default 0.7 N
+        gives peaks of 2–3 N at 1 kHz; after the controller's 0.1 s filter
+        about ±0.3 N remain (the thesis saw ±0.7 N around 4 N, which also
+        holds the control error).
+    moment_sigma : float
+        White noise per moment component [N·m].
+    drift_force_sigma, drift_moment_sigma : float
+        Stationary standard deviation of the bias drift [N], [N·m].
+    drift_time : float
+        Correlation time of the drift [s]; over times much shorter it is a
+        random walk with ``sigma * sqrt(2 t / drift_time)``.
+    """
+
+    force_sigma: float = 0.7
+    moment_sigma: float = 0.02
+    drift_force_sigma: float = 0.5
+    drift_moment_sigma: float = 0.02
+    drift_time: float = 300.0
+
+    def __post_init__(self) -> None:
+        for name in ("force_sigma", "moment_sigma", "drift_force_sigma", "drift_moment_sigma"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
+            object.__setattr__(self, name, v)
+        if not float(self.drift_time) > 0:
+            raise ValueError(
+                f"drift_time: expected a positive number [s], got {self.drift_time!r}")
+        object.__setattr__(self, "drift_time", float(self.drift_time))
+
+    @classmethod
+    def none(cls) -> SensorNoise:
+        """A noise-free sensor."""
+        return cls(force_sigma=0.0, moment_sigma=0.0, drift_force_sigma=0.0,
+                   drift_moment_sigma=0.0)
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON-ready SI values."""
+        return {name: getattr(self, name) for name in self.__slots__}
+
+
+def draw_noise(noise: SensorNoise, n: int, dt: float, rng: np.random.Generator):
+    """White noise and bias drift for ``n`` samples ``dt`` apart.
+
+    Two child generators are spawned from ``rng`` (white, drift), so the
+    first samples do not depend on ``n``.
+
+    Returns
+    -------
+    white : ndarray, shape (n, 6)
+    drift : ndarray, shape (n, 6)
+        [N, N·m]; ``drift[0] = 0`` (freshly zeroed sensor).
+
+    Examples
+    --------
+    >>> white, drift = draw_noise(SensorNoise(), 1000, 1e-3, np.random.default_rng(1))
+    >>> white.shape, bool(np.all(drift[0] == 0))
+    ((1000, 6), True)
+    """
+    return NoiseStream(noise, dt, rng).next_arrays(n)
+
+
+class NoiseStream:
+    """White noise plus drift drawn in chunks, identical to one long :func:`draw_noise`.
+
+    Parameters
+    ----------
+    noise : SensorNoise
+    dt : float
+        Sample spacing [s].
+    rng : numpy.random.Generator
+    chunk : int
+        Samples per chunk.
+    """
+
+    def __init__(self, noise: SensorNoise, dt: float, rng: np.random.Generator,
+                 chunk: int = 20000) -> None:
+        self.white_rng, self.drift_rng = rng.spawn(2)
+        self.sig = np.array([noise.force_sigma] * 3 + [noise.moment_sigma] * 3)
+        dsig = np.array([noise.drift_force_sigma] * 3 + [noise.drift_moment_sigma] * 3)
+        self.phi = math.exp(-dt / noise.drift_time)
+        self.isig = dsig * math.sqrt(1.0 - self.phi * self.phi)
+        self.state = np.zeros(6)
+        self.first = True
+        self.chunk = chunk
+        self.drifts: list[NDArray[np.float64]] = []
+
+    def next_chunk(self) -> list[tuple[float, ...]]:
+        """The next ``chunk`` samples of white + drift, as 6-tuples [N, N·m]."""
+        white, drift = self.next_arrays(self.chunk)
+        self.drifts.append(drift)
+        return [tuple(r) for r in (white + drift).tolist()]
+
+    def drift_history(self, n: int) -> NDArray[np.float64]:
+        """The drift of the first ``n`` samples handed out by :meth:`next_chunk`, (n, 6)."""
+        if not self.drifts:
+            return np.zeros((n, 6))
+        return np.concatenate(self.drifts)[:n]
+
+    def next_arrays(self, n: int):
+        """The next ``n`` samples as arrays ``(white, drift)``, each (n, 6)."""
+        from scipy.signal import lfilter
+
+        white = self.white_rng.standard_normal((n, 6)) * self.sig
+        innov = self.drift_rng.standard_normal((n, 6)) * self.isig
+        if self.first:
+            innov[0] = 0.0
+            self.first = False
+        drift, _ = lfilter([1.0], [1.0, -self.phi], innov, axis=0,
+                            zi=(self.phi * self.state)[None, :])
+        self.state = drift[-1].copy()
+        return white, drift
+
+
+class SensorModel:
+    """Scalar per-sample sensor model (see the module docstring).
+
+    Parameters
+    ----------
+    robot : RobotModel
+        Sensor range and reset pose.
+    payload : Payload
+        The true payload.
+    reset_rotation_row3 : 3 floats
+        Third row of R_S at the reset pose (base z in S's axes).
+    """
+
+    def __init__(self, robot: RobotModel, payload: Payload, reset_rotation_row3) -> None:
+        self.mg = payload.mass * payload.gravity
+        self.cog = tuple(float(v) for v in payload.cog)
+        self.reset = self.gravity(*reset_rotation_row3)
+        self.force_range = robot.sensor.force_range
+        self.moment_range = 0.1 * robot.sensor.force_range
+
+    def gravity(self, r20: float, r21: float, r22: float):
+        """Payload wrench in S from the third row of R_S, as a 6-tuple."""
+        fx, fy, fz = -self.mg * r20, -self.mg * r21, -self.mg * r22
+        cx, cy, cz = self.cog
+        return (fx, fy, fz, cy * fz - cz * fy, cz * fx - cx * fz, cx * fy - cy * fx)
+
+    def true_reading(self, contact_s, r20: float, r21: float, r22: float):
+        """Noise-free reading: contact + gravity - reset (6-tuple, S)."""
+        g = self.gravity(r20, r21, r22)
+        rs = self.reset
+        return (contact_s[0] + g[0] - rs[0], contact_s[1] + g[1] - rs[1],
+                contact_s[2] + g[2] - rs[2], contact_s[3] + g[3] - rs[3],
+                contact_s[4] + g[4] - rs[4], contact_s[5] + g[5] - rs[5])
+
+    def clip(self, w):
+        """Clip to the measuring range (forces to ±range, moments to ±0.1 m × range)."""
+        fr, mr = self.force_range, self.moment_range
+        if (-fr < w[0] < fr and -fr < w[1] < fr and -fr < w[2] < fr and -mr < w[3] < mr
+                and -mr < w[4] < mr and -mr < w[5] < mr):
+            return w
+        return tuple(min(max(w[i], -fr), fr) if i < 3 else min(max(w[i], -mr), mr)
+                     for i in range(6))
+
+
+def sensor_readings(
+    robot: RobotModel,
+    q: ArrayLike,
+    contact_sensor: ArrayLike,
+    payload: Payload | None = None,
+) -> NDArray[np.float64]:
+    """Vectorised noise-free reading: contact + gravity(q) - gravity(reset), in S.
+
+    Same as the loop's :class:`SensorModel` (without clipping), written with
+    :mod:`surfid.wrench`; used to check the loop and for offline studies.
+
+    Parameters
+    ----------
+    q : array-like, shape (..., 6)
+        Joint angles [rad].
+    contact_sensor : array-like, shape (..., 6)
+        Contact wrench in S [N, N·m].
+    payload : Payload, optional
+        True payload (default: the robot file's).
+
+    Returns
+    -------
+    ndarray, shape (..., 6)
+    """
+    from surfid.wrench import gravity_wrench, reset_wrench
+
+    return (np.asarray(contact_sensor, dtype=np.float64) + gravity_wrench(robot, q, payload)
+            - reset_wrench(robot, payload))
+
+
+__all__ = ["NoiseStream", "SensorModel", "SensorNoise", "draw_noise", "sensor_readings"]
