@@ -1,0 +1,399 @@
+"""``surfid ingest`` and ``surfid info``: lab logs to session files, and summaries.
+
+Heavy libraries (numpy, the readers) are imported inside the command bodies,
+so ``surfid --help`` stays instant. Session files: ``docs/session-file.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import click
+
+from surfid.cli.options import json_opt, load_robot_or_fail, overwrite_opt, robot_opt
+from surfid.errors import SurfidError
+
+format_opt = click.option(
+    "--format",
+    "fmt",
+    default=None,
+    metavar="NAME",
+    help="Log format (exc, mat, plog, mcap, session); detected if omitted.",
+)
+
+
+def _check_format(fmt: str | None) -> None:
+    if fmt is None:
+        return
+    from surfid.io import available_formats
+
+    names = available_formats()
+    if fmt not in names:
+        raise click.BadParameter(
+            f"expected one of {', '.join(names)}, got {fmt!r}", param_hint="'--format'"
+        )
+
+
+def _stem(path: Path) -> str:
+    name = path.name or path.resolve().name
+    return name if path.is_dir() else Path(name).stem
+
+
+def _plan(inputs: list[Path], output: Path) -> tuple[Path, str | None]:
+    """The output directory and, with one input, the output file name."""
+    single = (
+        len(inputs) == 1 and not output.is_dir() and not str(output).endswith(os.sep)
+    )
+    if single:
+        if output.suffix.lower() != ".mcap":
+            raise click.BadParameter(
+                f"expected a .mcap file name or a directory, got {str(output)!r}",
+                param_hint="'-o' / '--output'",
+            )
+        return output.parent, output.name
+    if output.exists() and not output.is_dir():
+        raise click.BadParameter(
+            f"expected a directory for several inputs, got the file {str(output)!r}",
+            param_hint="'-o' / '--output'",
+        )
+    return output, None
+
+
+@click.command("ingest")
+@click.argument(
+    "logs",
+    nargs=-1,
+    required=True,
+    metavar="LOG...",
+    type=click.Path(exists=True, dir_okay=True, path_type=Path),
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(path_type=Path),
+    metavar="OUT",
+    help="Session file (one input) or directory (several inputs).",
+)
+@robot_opt
+@format_opt
+@click.option(
+    "--skip-bad-lines",
+    is_flag=True,
+    help="Skip (and report) data lines with the wrong number of fields.",
+)
+@click.option(
+    "--time-repair",
+    type=click.Choice(["error", "split", "repair"]),
+    default="error",
+    show_default=True,
+    help="Non-monotonic or duplicated stamps: fail, start a new run, or drop.",
+)
+@click.option(
+    "--split-runs",
+    is_flag=True,
+    help="Split concatenated runs (time restarting) into separate sessions.",
+)
+@overwrite_opt
+def ingest(
+    logs: tuple[Path, ...],
+    output: Path,
+    robot_name: str,
+    fmt: str | None,
+    skip_bad_lines: bool,
+    time_repair: str,
+    split_runs: bool,
+    overwrite: bool,
+) -> None:
+    """Convert lab logs into canonical session files (ROS 2 MCAP).
+
+    One session per input file and run. With one input, OUT is the session
+    file; with several, OUT is a directory and each session is named after its
+    input (runs get _run1, _run2 ... suffixes). Existing files are kept unless
+    --overwrite is given; if any input fails, nothing is written.
+
+    Example: surfid ingest sample_logs/*.txt -o sessions/
+    """
+    from surfid.io import read_log
+    from surfid.io.base import ReadOptions
+    from surfid.session_file import write_session
+
+    _check_format(fmt)
+    inputs = list(logs)
+    out_dir, single_name = _plan(inputs, output)
+    robot = load_robot_or_fail(robot_name)
+    options = ReadOptions(
+        skip_bad_lines=skip_bad_lines,
+        time_repair=time_repair,  # type: ignore[arg-type]
+        split_runs=split_runs,
+    )
+    created_dir = None  # the topmost directory this command creates, removed on failure
+    if not out_dir.exists():
+        created_dir = out_dir
+        while not created_dir.parent.exists():
+            created_dir = created_dir.parent
+    staged: list[tuple[Path, Path, str, Path]] = []  # (tmp, final, summary, input)
+    planned: dict[Path, Path] = {}
+    try:
+        for src in inputs:
+            try:
+                runs = read_log(src, robot, format=fmt, options=options)
+            except SurfidError:
+                raise
+            except (OSError, ValueError) as err:
+                raise SurfidError(f"{src}: {err}") from err
+            if not runs:
+                raise SurfidError(f"{src}: no samples to ingest")
+            for log in runs:
+                final = _name(out_dir, single_name, src, log.run, len(runs))
+                if final in planned:
+                    raise SurfidError(
+                        f"{src}: output {final} would also be written for "
+                        f"{planned[final]}; "
+                        "rename one of the inputs"
+                    )
+                if final.exists() and not overwrite:
+                    raise SurfidError(
+                        f"{final}: exists; pass --overwrite to replace it"
+                    )
+                planned[final] = src
+                out_dir.mkdir(parents=True, exist_ok=True)
+                tmp = final.with_name(f".{final.name}.ingest-{os.getpid()}.tmp")
+                try:
+                    write_session(log, tmp, robot, options=options)
+                except (OSError, ValueError) as err:
+                    raise SurfidError(f"{src}: cannot write {final}: {err}") from err
+                staged.append((tmp, final, _brief(log), src))
+        for _, final, _, _ in staged:
+            if final.exists() and not overwrite:
+                raise SurfidError(f"{final}: exists; pass --overwrite to replace it")
+        for tmp, final, _, _ in staged:
+            os.replace(tmp, final)
+    except BaseException:
+        for tmp, _, _, _ in staged:
+            tmp.unlink(missing_ok=True)
+        if created_dir is not None:
+            _remove_empty_dirs(created_dir)
+        raise
+    for _, final, brief, src in staged:
+        click.echo(f"{src} -> {final}: {brief}")
+
+
+def _name(out_dir: Path, single: str | None, src: Path, run: int, n_runs: int) -> Path:
+    if single is not None:
+        base, suffix = Path(single).stem, Path(single).suffix
+    else:
+        base, suffix = _stem(src), ".mcap"
+    if n_runs > 1:
+        base += f"_run{run + 1}"
+    return out_dir / f"{base}{suffix}"
+
+
+def _remove_empty_dirs(top: Path) -> None:
+    for d in sorted((p for p in [top, *top.rglob("*")] if p.is_dir()), reverse=True):
+        try:
+            d.rmdir()
+        except OSError:
+            pass
+
+
+def _brief(log) -> str:
+    import numpy as np
+
+    bad = int(np.count_nonzero(~log.valid))
+    warn = sum(
+        1 for n in log.notes if n.kind in ("warning", "repair", "skip", "gap", "split")
+    )
+    return (
+        f"{log.n} samples, {log.duration:.3f} s, {bad} invalid, "
+        f"{len(log.notes)} notes ({warn} warnings/repairs)"
+    )
+
+
+# ---------------------------------------------------------------------------
+# info
+
+
+@click.command("info")
+@click.argument(
+    "path",
+    metavar="SESSION_OR_LOG",
+    type=click.Path(exists=True, dir_okay=True, path_type=Path),
+)
+@robot_opt
+@format_opt
+@json_opt
+def info(path: Path, robot_name: str, fmt: str | None, as_json: bool) -> None:
+    """Summarise a session file or a lab log.
+
+    Duration, sample rate, gaps, joint ranges, force and moment ranges,
+    invalid samples and the provenance notes of every run. Human output uses
+    degrees, N and N·m; --json gives SI (rad, s, N, N·m).
+
+    Example: surfid info sessions/circle150.mcap --json
+    """
+    from surfid.io import detect_format, read_log
+
+    _check_format(fmt)
+    robot = load_robot_or_fail(robot_name)
+    name = fmt or detect_format(path)
+    session: dict[str, Any] | None = None
+    if name == "session":
+        from surfid.session_file import read_session
+
+        log, meta = read_session(path)
+        runs = [log]
+        session = {
+            "format_version": meta.format_version,
+            "surfid_version": meta.surfid_version,
+            "robot": meta.robot_name,
+            "robot_source": meta.robot_source,
+            "time_origin_ns": meta.time_origin_ns,
+            "topics": dict(meta.topics),
+            "reader_options": dict(meta.reader_options),
+            "fast_read": meta.fast_path,
+        }
+    else:
+        runs = read_log(path, robot, format=name)
+    report = {
+        "path": str(path),
+        "format": name,
+        "session": session,
+        "runs": [_summary(log, robot) for log in runs],
+    }
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+    else:
+        click.echo(_human(report))
+
+
+def _summary(log, robot) -> dict[str, Any]:
+    import numpy as np
+
+    out: dict[str, Any] = {
+        "run": log.run,
+        "source": log.source,
+        "source_sha256": log.source_sha256,
+        "format": log.format,
+        "robot": log.robot,
+        "samples": log.n,
+        "invalid_samples": int(np.count_nonzero(~log.valid)),
+        "t_start": float(log.t[0]) if log.n else None,
+        "t_end": float(log.t[-1]) if log.n else None,
+        "duration": log.duration,
+        "meta": dict(log.meta),
+        "notes": [n.to_dict() for n in log.notes],
+    }
+    rate: dict[str, Any] = {
+        "period": None,
+        "rate": None,
+        "min_step": None,
+        "max_step": None,
+    }
+    gaps: dict[str, Any] = {"count": 0, "lost_samples": 0, "largest": None, "first": []}
+    if log.n > 1:
+        d = np.diff(log.t)
+        period = float(np.median(d))
+        rate = {
+            "period": period,
+            "rate": 1.0 / period,
+            "min_step": float(d.min()),
+            "max_step": float(d.max()),
+        }
+        g = np.flatnonzero(d > 1.5 * period)
+        if g.size:
+            gaps = {
+                "count": int(g.size),
+                "lost_samples": int(np.sum(np.round(d[g] / period)) - g.size),
+                "largest": float(d[g].max()),
+                "first": [{"t": float(log.t[i]), "step": float(d[i])} for i in g[:10]],
+            }
+    out["sampling"] = rate
+    out["gaps"] = gaps
+    ok = log.valid
+
+    def ranges(a) -> list[list[float]] | None:
+        if a is None or not ok.any():
+            return None
+        v = a[ok]
+        return [
+            [float(x), float(y)]
+            for x, y in zip(np.nanmin(v, 0), np.nanmax(v, 0), strict=True)
+        ]
+
+    out["joint_names"] = list(robot.joint_names)
+    out["joint_ranges"] = ranges(log.q)
+    out["force_ranges"] = ranges(log.wrench[:, :3])
+    out["moment_ranges"] = ranges(log.wrench[:, 3:])
+    out["has"] = {k: getattr(log, k) is not None for k in ("q_ref", "qd", "tau")}
+    return out
+
+
+def _human(report: dict[str, Any]) -> str:
+    import math
+
+    lines = [f"{report['path']}  (format {report['format']})"]
+    sess = report["session"]
+    if sess:
+        topics = ", ".join(f"{t} {c}" for t, c in sess["topics"].items())
+        lines.append(
+            f"  session     format {sess['format_version']}, surfid "
+            f"{sess['surfid_version']}, robot {sess['robot']}"
+        )
+        lines.append(f"  topics      {topics}")
+    for r in report["runs"]:
+        lines.append(
+            f"  run {r['run']}: {r['samples']} samples from {r['source'] or '-'} "
+            f"({r['format'] or '-'}, robot {r['robot'] or '-'})"
+        )
+        if r["samples"] == 0:
+            continue
+        lines.append(
+            f"    time      {r['t_start']:.3f} .. {r['t_end']:.3f} s "
+            f"(duration {r['duration']:.3f} s)"
+        )
+        s = r["sampling"]
+        if s["period"]:
+            lines.append(
+                f"    rate      {s['rate']:.4g} Hz (period {s['period'] * 1e3:.4g} ms;"
+                f" steps {s['min_step'] * 1e3:.4g} .. {s['max_step'] * 1e3:.4g} ms)"
+            )
+        g = r["gaps"]
+        if g["count"]:
+            first = g["first"][0]
+            lines.append(
+                f"    gaps      {g['count']} (about {g['lost_samples']} lost samples;"
+                f" largest {g['largest'] * 1e3:.4g} ms; first after "
+                f"t = {first['t']:.3f} s)"
+            )
+        else:
+            lines.append("    gaps      none")
+        lines.append(f"    invalid   {r['invalid_samples']} samples")
+        if r["joint_ranges"]:
+            lines.append("    joints [deg]       min        max")
+            for name, (lo, hi) in zip(r["joint_names"], r["joint_ranges"], strict=True):
+                lines.append(
+                    f"      {name:<10} {math.degrees(lo):10.3f} "
+                    f"{math.degrees(hi):10.3f}"
+                )
+            for label, key, unit in (
+                ("force", "force_ranges", "N"),
+                ("moment", "moment_ranges", "N·m"),
+            ):
+                axes = ("x", "y", "z")
+                parts = [
+                    f"{label[0]}{a} {lo + 0.0:.4g} .. {hi + 0.0:.4g}"
+                    for a, (lo, hi) in zip(axes, r[key], strict=True)
+                ]
+                lines.append(f"    {label + ' [' + unit + ']':<14} " + ", ".join(parts))
+        notes = r["notes"]
+        lines.append(f"    notes     {len(notes)}")
+        for n in notes:
+            lines.append(f"      {n['kind']}: {n['message']}")
+    return "\n".join(lines)
+
+
+__all__ = ["info", "ingest"]

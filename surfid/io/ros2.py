@@ -1,0 +1,601 @@
+"""Reader for ROS 2 bags stored as MCAP (a lone ``.mcap`` or a bag directory).
+
+Joint angles come from a ``sensor_msgs/msg/JointState`` topic (names matched
+to ``robot.joint_names``), the wrench from a
+``geometry_msgs/msg/WrenchStamped`` topic (SI, right-handed; its
+``frame_id`` says where it is expressed and it is transformed into the sensor
+frame S with the robot model). The wrench is aligned onto the joint stamps:
+zero-phase low-pass (anti-alias) if it is faster, then linear interpolation.
+Messages are decoded one by one with ``mcap_ros2``, since foreign bags vary in
+layout. Topics, frames and time handling: ``docs/formats/ros2.md``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import re
+from dataclasses import dataclass, field
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from surfid.errors import LogFormatError
+from surfid.io.base import ReadOptions
+from surfid.robot import forward_kinematics, tcp2sensor, transform_wrench
+from surfid.robot.model import RobotModel
+from surfid.session import Note, ProbeLog
+
+NAME = "mcap"
+EXTENSIONS = (".mcap",)
+MAGIC = b"\x89MCAP0\r\n"
+
+JOINT_STATE_TYPES = ("sensor_msgs/msg/JointState", "sensor_msgs/JointState")
+WRENCH_TYPES = ("geometry_msgs/msg/WrenchStamped", "geometry_msgs/WrenchStamped")
+
+JOINT_TOPICS = ("/joint_states",)
+"""Preferred JointState topics, in order (else the only JointState topic)."""
+REFERENCE_TOPIC = "/joint_reference"
+WRENCH_TOPICS = ("/wrench_raw", "/wrench", "/ft_sensor/wrench")
+"""Preferred WrenchStamped topics, in order (else the only WrenchStamped topic)."""
+
+SENSOR_FRAMES = ("sensor", "S", "ft_sensor", "ft_frame", "jr3")
+"""frame_id values naming the sensor frame S (used as they are)."""
+FLANGE_FRAMES = ("flange", "tool0")
+"""frame_id values naming the flange, DH frame 6 of the robot model."""
+TCP_FRAMES = ("tcp",)
+"""frame_id values naming the tip-ball centre at the free length."""
+BASE_FRAMES = ("base", "base_link")
+"""frame_id values naming the robot base (frame 0)."""
+
+
+def sniff(head: bytes, path: Path) -> bool:
+    """True for an MCAP file or a ROS 2 bag directory (with ``metadata.yaml``)."""
+    if head.startswith(MAGIC):
+        return True
+    p = Path(path)
+    return p.is_dir() and (p / "metadata.yaml").is_file()
+
+
+@dataclass
+class _Series:
+    """The decoded messages of one topic."""
+
+    topic: str
+    stamp_ns: list[int] = field(default_factory=list)
+    log_ns: list[int] = field(default_factory=list)
+    rows: list[list[float]] = field(default_factory=list)
+    vel: list[list[float]] = field(default_factory=list)
+    eff: list[list[float]] = field(default_factory=list)
+    frames: list[str] = field(default_factory=list)
+    perms: dict[tuple[str, ...], list[int]] = field(default_factory=dict)
+
+
+def read(path: Path, robot: RobotModel, options: ReadOptions) -> list[ProbeLog]:
+    """Read a ROS 2 MCAP bag into one :class:`ProbeLog` per run.
+
+    Parameters
+    ----------
+    path : Path
+        An ``.mcap`` file or a bag directory holding ``metadata.yaml``.
+    robot : RobotModel
+        Joint names and the frames for transforming the wrench into S.
+    options : ReadOptions
+        Time-stamp defect handling (see :mod:`surfid.io.base`).
+
+    Returns
+    -------
+    logs : list of ProbeLog
+        t = 0 at the first joint stamp (``meta["time_origin_ns"]``).
+
+    Raises
+    ------
+    LogFormatError
+        Not MCAP, no usable JointState/WrenchStamped topic, a robot joint
+        missing from the messages, an unknown wrench frame, or damage.
+    """
+    from surfid.io.runs import Locator, build_logs
+
+    path = Path(path)
+    files = _bag_files(path)
+    notes: list[Note] = []
+    joints, ref, wrench, info = _decode(path, files, robot, notes)
+    t0 = joints.stamp_ns[0]
+    tj = (np.array(joints.stamp_ns, np.int64) - t0) / 1e9
+    q = np.array(joints.rows, dtype=np.float64)
+    qd = np.array(joints.vel, dtype=np.float64) if joints.vel else None
+    tau = None
+    if joints.eff and info["library"].startswith("surfid-session/"):
+        tau = np.array(joints.eff, dtype=np.float64)
+    elif joints.eff:
+        notes.append(
+            Note(
+                kind="info",
+                message=(
+                    f"{path}: {joints.topic} efforts (joint torques by ROS convention) "
+                    "not used as tau (motor torques)"
+                ),
+            )
+        )
+    tw = (np.array(wrench.stamp_ns, np.int64) - t0) / 1e9
+    w = np.array(wrench.rows, dtype=np.float64).reshape(-1, 6)
+    frames = np.array(wrench.frames, dtype=object)
+    keep = _monotonic(tw, path, wrench.topic, options, notes)
+    tw, w, frames = tw[keep], w[keep], frames[keep]
+    w = _to_sensor(w, frames, wrench.topic, tw, tj, q, robot, path, notes)
+    w_j, align_notes = _align(tj, tw, w, path, wrench.topic)
+    notes.extend(align_notes)
+    q_ref = None
+    if ref is not None:
+        tr = (np.array(ref.stamp_ns, np.int64) - t0) / 1e9
+        qr = np.array(ref.rows, dtype=np.float64)
+        keep = _monotonic(tr, path, ref.topic, options, notes)
+        tr, qr = tr[keep], qr[keep]
+        if tr.shape == tj.shape and np.array_equal(tr, tj):
+            q_ref = qr
+        else:
+            q_ref = _interp(tj, tr, qr)
+            notes.append(
+                Note(
+                    kind="info",
+                    message=(
+                        f"{path}: {ref.topic} linearly interpolated onto the "
+                        f"{joints.topic} stamps"
+                    ),
+                )
+            )
+    meta = {
+        "time_origin_ns": str(t0),
+        "started": (
+            datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=t0 // 1000)
+        ).isoformat(),
+        "joint_topic": joints.topic,
+        "wrench_topic": wrench.topic,
+        "wrench_frame": ",".join(sorted(set(wrench.frames))),
+        "mcap_profile": info["profile"],
+        "mcap_library": info["library"],
+    }
+    if ref is not None:
+        meta["reference_topic"] = ref.topic
+    provenance = {
+        "source": str(path),
+        "source_sha256": _sha256(path, files),
+        "format": NAME,
+        "robot": robot.name,
+    }
+    return build_logs(
+        t=tj,
+        q=q,
+        wrench=w_j,
+        q_ref=q_ref,
+        qd=qd,
+        tau=tau,
+        loc=Locator(str(path)),
+        options=options,
+        declared_period=None,
+        provenance=provenance,
+        meta=meta,
+        notes=notes,
+    )
+
+
+# ---------------------------------------------------------------------------
+# Files and decoding
+
+
+def _bag_files(path: Path) -> list[Path]:
+    if not path.is_dir():
+        return [path]
+    meta = path / "metadata.yaml"
+    try:
+        text = meta.read_text(encoding="utf-8", errors="replace")
+    except OSError as err:
+        raise LogFormatError(
+            "expected a ROS 2 bag directory with metadata.yaml "
+            f"({err.strerror or err})",
+            path=path,
+        ) from err
+    m = re.search(
+        r"^[ \t]*storage_identifier:[ \t]*['\"]?([\w.-]+)", text, re.MULTILINE
+    )
+    if m and m.group(1) != "mcap":
+        raise LogFormatError(
+            f"bag storage is {m.group(1)!r}: expected 'mcap' (convert it with "
+            "`ros2 bag convert`)",
+            path=meta,
+        )
+    names: list[str] = []
+    block = re.search(
+        r"^([ \t]*)relative_file_paths:[ \t]*\r?\n((?:\1[ \t]*-.*\n?)+)",
+        text,
+        re.MULTILINE,
+    )
+    if block:
+        names = [
+            x.strip().strip("'\"") for x in re.findall(r"-\s*(.+)", block.group(2))
+        ]
+    files = [path / Path(x).name for x in names] or sorted(path.glob("*.mcap"))
+    missing = [str(f) for f in files if not f.is_file()]
+    if missing or not files:
+        raise LogFormatError(
+            f"bag files missing: {missing or 'no .mcap file'}", path=path
+        )
+    return files
+
+
+def _sha256(path: Path, files: list[Path]) -> str:
+    if not path.is_dir():
+        from surfid.io.text import sha256_file
+
+        return sha256_file(path)
+    h = hashlib.sha256()
+    for f in [path / "metadata.yaml", *files]:
+        with open(f, "rb") as fh:
+            while block := fh.read(1 << 20):
+                h.update(block)
+    return h.hexdigest()
+
+
+def _decode(path: Path, files: list[Path], robot: RobotModel, notes: list[Note]):
+    series: dict[str, _Series] = {}
+    info: dict[str, Any] = {"profile": "", "library": ""}
+    chosen: tuple[str, str | None, str] | None = None
+    for file in files:
+        try:
+            with open(file, "rb") as f:
+                chosen = _decode_file(f, file, robot, series, info, chosen)
+        except LogFormatError:
+            raise
+        except IsADirectoryError as err:
+            raise LogFormatError(
+                "expected an MCAP file or a bag directory", path=file
+            ) from err
+        except OSError as err:
+            raise LogFormatError(
+                f"cannot read the file: {err.strerror or err}", path=file
+            ) from err
+        except Exception as err:  # damaged files make decoders raise anything
+            raise LogFormatError(
+                f"damaged or not a ROS 2 MCAP file ({type(err).__name__}: {err})",
+                path=file,
+            ) from err
+    jt, rt, wt = chosen  # type: ignore[misc]  # files is never empty
+    joints, wrench = series.get(jt, _Series(jt)), series.get(wt, _Series(wt))
+    ref = series.get(rt, _Series(rt)) if rt else None
+    for s in (joints, wrench, ref):
+        if s is None:
+            continue
+        if not s.stamp_ns:
+            raise LogFormatError(f"topic {s.topic}: no messages", path=path)
+        if any(v == 0 for v in s.stamp_ns):
+            s.stamp_ns = list(s.log_ns)
+            notes.append(
+                Note(
+                    kind="warning",
+                    message=(
+                        f"{path}: {s.topic} has messages with zero header stamps: the "
+                        "MCAP log "
+                        "times (receive times) are used instead"
+                    ),
+                )
+            )
+    if len(joints.vel) != len(joints.rows):
+        joints.vel = []
+    if len(joints.eff) != len(joints.rows):
+        joints.eff = []
+    return joints, ref, wrench, info
+
+
+def _decode_file(f, file: Path, robot, series, info, chosen):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    head = f.read(8)
+    if head != MAGIC:
+        raise LogFormatError(
+            f"expected an MCAP file (magic {MAGIC!r}), found {head!r}", path=file
+        )
+    f.seek(0)
+    factory = DecoderFactory()
+    reader = make_reader(f, decoder_factories=[factory])
+    header = reader.get_header()
+    info["profile"], info["library"] = header.profile, header.library
+    channels = _channels(reader, f)
+    if chosen is None:
+        chosen = _choose(channels, file)
+    wanted = [t for t in chosen if t]
+    for topic in wanted:
+        schema_name, schema_enc, msg_enc, schema = channels[topic]
+        if msg_enc != "cdr" or schema_enc != "ros2msg":
+            raise LogFormatError(
+                f"topic {topic}: message encoding {msg_enc!r}, schema encoding "
+                f"{schema_enc!r}: expected 'cdr' with 'ros2msg' schemas",
+                path=file,
+            )
+        # parse the schema once here (the parser prints to stderr on errors)
+        with contextlib.redirect_stderr(io.StringIO()):
+            try:
+                factory.decoder_for(msg_enc, schema)
+            except Exception as err:  # the .msg parser raises anything
+                raise LogFormatError(
+                    f"topic {topic}: cannot parse its {schema_name} schema "
+                    f"({type(err).__name__}: {err}); expected a ROS 2 .msg definition",
+                    path=file,
+                ) from err
+    jt, _, wt = chosen
+    f.seek(0)
+    for k, (_, channel, message, msg) in enumerate(
+        reader.iter_decoded_messages(topics=wanted, log_time_order=True)
+    ):
+        topic = channel.topic
+        s = series.setdefault(topic, _Series(topic))
+        stamp = msg.header.stamp
+        s.stamp_ns.append(int(stamp.sec) * 10**9 + int(stamp.nanosec))
+        s.log_ns.append(int(message.log_time))
+        if topic == wt:
+            fo, to = msg.wrench.force, msg.wrench.torque
+            s.rows.append([fo.x, fo.y, fo.z, to.x, to.y, to.z])
+            s.frames.append(msg.header.frame_id)
+        else:
+            _joint_row(s, msg, robot, file, topic, k, with_extra=topic == jt)
+    return chosen
+
+
+def _channels(reader, f) -> dict[str, tuple[str, str, str, Any]]:
+    """topic -> (schema name, schema encoding, message encoding, schema record)."""
+    out: dict[str, tuple[str, str, str, Any]] = {}
+    summary = reader.get_summary()
+    if summary is not None and summary.channels:
+        for ch in summary.channels.values():
+            sc = summary.schemas.get(ch.schema_id)
+            out[ch.topic] = (
+                sc.name if sc else "",
+                sc.encoding if sc else "",
+                ch.message_encoding,
+                sc,
+            )
+        return out
+    f.seek(0)
+    for schema, ch, _ in reader.iter_messages(log_time_order=False):
+        if ch.topic not in out:
+            out[ch.topic] = (
+                schema.name if schema else "",
+                schema.encoding if schema else "",
+                ch.message_encoding,
+                schema,
+            )
+    return out
+
+
+def _choose(channels, file: Path) -> tuple[str, str | None, str]:
+    listing = ", ".join(
+        f"{t} ({v[0] or 'no schema'})" for t, v in sorted(channels.items())
+    )
+    js = [t for t, v in channels.items() if v[0] in JOINT_STATE_TYPES]
+    ws = [t for t, v in channels.items() if v[0] in WRENCH_TYPES]
+
+    def pick(cands: list[str], preferred: tuple[str, ...], kind: str) -> str:
+        if not cands:
+            raise LogFormatError(
+                f"no {kind} topic: expected one; found {listing or 'no topics'}",
+                path=file,
+            )
+        for p in preferred:
+            if p in cands:
+                return p
+        if len(cands) == 1:
+            return cands[0]
+        raise LogFormatError(
+            f"several {kind} topics ({', '.join(sorted(cands))}): expected one, or one "
+            f"named {' or '.join(preferred)}",
+            path=file,
+        )
+
+    jt = pick(
+        [t for t in js if t != REFERENCE_TOPIC] or js,
+        JOINT_TOPICS,
+        "sensor_msgs/msg/JointState",
+    )
+    wt = pick(ws, WRENCH_TOPICS, "geometry_msgs/msg/WrenchStamped")
+    rt = REFERENCE_TOPIC if REFERENCE_TOPIC in js and REFERENCE_TOPIC != jt else None
+    return jt, rt, wt
+
+
+def _joint_row(
+    s: _Series,
+    msg,
+    robot: RobotModel,
+    file: Path,
+    topic: str,
+    k: int,
+    *,
+    with_extra: bool,
+) -> None:
+    names = tuple(msg.name)
+    perm = s.perms.get(names)
+    if perm is None:
+        missing = [j for j in robot.joint_names if j not in names]
+        if missing:
+            raise LogFormatError(
+                f"topic {topic}, message {k}: joint {missing[0]!r} of robot "
+                f"{robot.name!r} missing; the message names {list(names)}, expected "
+                "all "
+                f"of {list(robot.joint_names)}",
+                path=file,
+            )
+        perm = [names.index(j) for j in robot.joint_names]
+        s.perms[names] = perm
+    pos = msg.position
+    if len(pos) != len(names):
+        raise LogFormatError(
+            f"topic {topic}, message {k}: {len(pos)} positions for {len(names)} names",
+            path=file,
+        )
+    s.rows.append([pos[i] for i in perm])
+    if not with_extra:
+        return
+    for attr, out in (("velocity", s.vel), ("effort", s.eff)):
+        v = getattr(msg, attr)
+        if len(v) == len(names):
+            out.append([v[i] for i in perm])
+
+
+# ---------------------------------------------------------------------------
+# Time, frames and alignment
+
+
+def _monotonic(t, path: Path, topic: str, options: ReadOptions, notes: list[Note]):
+    """Rows to keep: stamps must exceed every earlier one (else raise if 'error')."""
+    keep = np.ones(t.shape[0], bool)
+    if t.shape[0] < 2 or np.all(np.diff(t) > 0):
+        return keep
+    keep[1:] = t[1:] > np.maximum.accumulate(t)[:-1]
+    bad = int(np.flatnonzero(~keep)[0])
+    if options.time_repair == "error":
+        raise LogFormatError(
+            f"topic {topic}: message {bad} has stamp {t[bad]:.9f} s, not after the "
+            "previous "
+            f"({t[bad - 1]:.9f} s): expected increasing stamps; pass "
+            "time_repair='repair' "
+            "to drop such messages",
+            path=path,
+        )
+    notes.append(
+        Note(
+            kind="repair",
+            message=(
+                f"{path}: dropped {int((~keep).sum())} {topic} message(s) whose stamp "
+                "does not "
+                f"increase (first: message {bad})"
+            ),
+            count=int((~keep).sum()),
+        )
+    )
+    return keep
+
+
+def _frame2sensor(robot: RobotModel, frame: str) -> NDArray[np.float64] | None:
+    """Constant transform from ``frame`` to S, or None for the base frame."""
+    name = frame.lstrip("/")
+    if name in SENSOR_FRAMES:
+        return np.eye(4)
+    if name in FLANGE_FRAMES:
+        return np.linalg.inv(robot.sensor.sensor2flange())
+    if name in TCP_FRAMES:
+        return tcp2sensor(robot)
+    if name in BASE_FRAMES:
+        return None
+    known = ", ".join(SENSOR_FRAMES + FLANGE_FRAMES + TCP_FRAMES + BASE_FRAMES)
+    raise ValueError(
+        f"frame_id {frame!r} is not a known frame: expected one of {known}"
+    )
+
+
+def _to_sensor(
+    w, frames, topic: str, tw, tj, q, robot, path, notes
+) -> NDArray[np.float64]:
+    """Wrench (m, 6) given per message in ``frames`` (m,), expressed in S."""
+    out = np.array(w)
+    for frame in sorted(set(frames.tolist())):
+        sel = frames == frame
+        try:
+            a2s = _frame2sensor(robot, frame)
+        except ValueError as err:
+            raise LogFormatError(f"topic {topic}: {err}", path=path) from err
+        if a2s is None:
+            order = np.argsort(tj, kind="stable")  # np.interp needs increasing stamps
+            first = np.concatenate([[True], np.diff(tj[order]) > 0])
+            qw = _interp(tw[sel], tj[order][first], q[order][first])
+            ok = np.all(np.isfinite(qw), axis=1)
+            base2s = np.full((qw.shape[0], 4, 4), np.nan)
+            base2s[ok] = np.linalg.inv(forward_kinematics(robot, qw[ok], "sensor"))
+            out[sel] = transform_wrench(w[sel], base2s)
+            notes.append(
+                Note(
+                    kind="info",
+                    message=(
+                        f"{path}: {topic} in frame {frame!r} transformed into S with "
+                        "the "
+                        "forward kinematics at joint angles interpolated to the wrench "
+                        "stamps"
+                    ),
+                )
+            )
+        elif not np.array_equal(a2s, np.eye(4)):
+            out[sel] = transform_wrench(w[sel], a2s)
+            notes.append(
+                Note(
+                    kind="info",
+                    message=(
+                        f"{path}: {topic} in frame {frame!r} transformed into S with "
+                        "the "
+                        f"robot model ({robot.name})"
+                    ),
+                )
+            )
+    return out
+
+
+def _interp(x: NDArray[np.float64], xp: NDArray[np.float64], fp: NDArray[np.float64]):
+    """Linear interpolation of the columns of ``fp`` (m, k) at ``x``; NaN outside."""
+    out = np.full((x.shape[0], fp.shape[1]), np.nan)
+    if xp.shape[0] == 0:
+        return out
+    for j in range(fp.shape[1]):
+        out[:, j] = np.interp(x, xp, fp[:, j], left=np.nan, right=np.nan)
+    return out
+
+
+def _align(tj, tw, w, path: Path, topic: str) -> tuple[NDArray[np.float64], list[Note]]:
+    """The wrench at the joint stamps (n, 6), NaN where not covered.
+
+    The Palsjo method (:func:`surfid.io.plog.align_force`, ``docs/formats/plog.md``):
+    zero-phase low-pass against aliasing if the wrench is faster, then linear
+    interpolation. The joint stamps may still be unsorted here (time defects
+    are handled afterwards), so the alignment runs on the sorted unique stamps.
+    """
+    from surfid.io.plog import align_force
+    from surfid.io.runs import nominal_period
+
+    if tw.shape[0] < 2:
+        raise LogFormatError(
+            f"topic {topic}: {tw.shape[0]} message(s), expected at least 2", path=path
+        )
+    order = np.argsort(tj, kind="stable")
+    stamps, inverse = np.unique(tj[order], return_inverse=True)
+    period_j = nominal_period(stamps)
+    if not np.isfinite(period_j):
+        period_j = nominal_period(tw)
+    on_stamps, _, method = align_force(stamps, tw, w, period_j, nominal_period(tw))
+    out = np.empty((tj.shape[0], 6))
+    out[order] = on_stamps[inverse]
+    notes = [Note(kind="info", message=f"{path}: {topic} aligned: {method}")]
+    bad = int(np.count_nonzero(~np.all(np.isfinite(out), axis=1)))
+    if bad:
+        notes.append(
+            Note(
+                kind="warning",
+                message=(
+                    f"{path}: {bad} joint sample(s) outside the {topic} time span, in "
+                    "its gaps or next to a NaN wrench: wrench NaN, flagged invalid"
+                ),
+                count=bad,
+            )
+        )
+    return out, notes
+
+
+__all__ = [
+    "BASE_FRAMES",
+    "EXTENSIONS",
+    "FLANGE_FRAMES",
+    "NAME",
+    "SENSOR_FRAMES",
+    "TCP_FRAMES",
+    "read",
+    "sniff",
+]
