@@ -1,0 +1,765 @@
+"""Exc_handler text logs: ``%`` header, then one line of numbers per 5 ms sample.
+
+The format, the units of every column and the defects handled are described
+in ``docs/formats/exc.md`` (the lab's own description is
+``lab-logs.md``, section 1). Reading converts once, here, to SI: measured and
+reference motor radians to joint radians with the robot's gear ratios and
+wrist coupling, motor velocities likewise, and the raw left-handed wrench
+[N, N·dm] to the right-handed sensor frame S [N, N·m].
+
+The data are parsed in chunks of :data:`surfid.io.text.CHUNK_BYTES` with the
+C parser of :func:`pandas.read_csv` (the fast path, on up to two threads);
+a chunk the fast path rejects is scanned line by line to name the exact
+line. So a log never has to fit in memory as text, and the parsed numbers
+are converted to SI chunk by chunk.
+"""
+
+from __future__ import annotations
+
+import io
+import itertools
+import mmap
+import os
+import re
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from surfid.errors import LogFormatError
+from surfid.io.base import ReadOptions
+from surfid.io.runs import Locator, build_logs, nominal_period
+from surfid.io.text import (
+    BadLine,
+    BadLineTracker,
+    HashedChunks,
+    atomic_write,
+    check_fields,
+    format_rows,
+    iter_lines,
+    snippet,
+)
+from surfid.robot.coupling import motors_from_joints
+from surfid.robot.model import RobotModel
+from surfid.session import Note, ProbeLog
+
+NAME = "exc"
+EXTENSIONS = (".txt", ".log", ".dat")
+
+WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
+GROUPS: dict[str, tuple[str, ...]] = {
+    "q_ref": tuple(f"qr{i}" for i in range(1, 7)),
+    "q": tuple(f"q{i}" for i in range(1, 7)),
+    "tau": tuple(f"tau{i}" for i in range(1, 7)),
+    "qd": tuple(f"qd{i}" for i in range(1, 7)),
+    "wrench": WRENCH_COLUMNS,
+}
+"""Column groups by :class:`~surfid.session.ProbeLog` field, in default order."""
+
+DEFAULT_COLUMNS: tuple[str, ...] = ("t", *[c for g in GROUPS.values() for c in g])
+"""The 31 columns assumed when the header has no ``% columns:`` line."""
+
+REQUIRED_GROUPS = ("q", "wrench")
+"""Groups that must be present (besides ``t``); the others are optional."""
+
+WORKERS = 2
+"""Threads parsing chunks (pandas' C parser releases the GIL while tokenizing)."""
+
+_NA_VALUES = ["NaN", "nan", "NAN", "-nan", "+nan", "-NaN", "+NaN"]
+_KEY_VALUE = re.compile(r"^([A-Za-z_][\w.\-]*)\s*:\s*(.*?)\s*$")
+_BOM = b"\xef\xbb\xbf"
+
+
+def sniff(head: bytes, path: Path | None = None) -> bool:
+    """Whether ``head`` (the first bytes of a file) looks like an Exc_handler log.
+
+    True for text whose first non-blank line is a ``%`` header line, or a
+    line of at least two numbers. Binary data (NUL bytes, invalid UTF-8) and
+    other text are rejected.
+
+    Parameters
+    ----------
+    head : bytes
+        Up to 64 KiB from the start of the file.
+    path : Path, optional
+        Unused (content decides).
+
+    Examples
+    --------
+    >>> sniff(b"% Exc_handler log\\n% h: 0.005\\n0.0 1 2\\n")
+    True
+    >>> sniff(b"#PALSJO 1\\n"), sniff(b"\\x89MCAP0\\r\\n"), sniff(b"")
+    (False, False, False)
+    """
+    head = head.removeprefix(_BOM)
+    if not head or b"\x00" in head:
+        return False
+    lines = head.split(b"\n")
+    if len(lines) > 1 and not head.endswith(b"\n"):
+        lines.pop()  # possibly cut in the middle
+    for raw in lines:
+        try:
+            s = raw.decode("utf-8").strip()
+        except UnicodeDecodeError:
+            return False
+        if not s:
+            continue
+        if s.startswith("%"):
+            return True
+        tokens = s.split("%", 1)[0].split()
+        if len(tokens) < 2:
+            return False
+        try:
+            for x in tokens:
+                if "_" in x:
+                    return False
+                float(x)
+        except ValueError:
+            return False
+        return True
+    return False
+
+
+@dataclass
+class _Header:
+    """The ``%`` header: metadata, with the line of each key."""
+
+    meta: dict[str, str] = field(default_factory=dict)
+    key_lines: dict[str, int] = field(default_factory=dict)
+    notes: list[Note] = field(default_factory=list)
+    last_line: int = 0
+
+    def consume(self, path: str, chunk: bytes, first: int) -> int | None:
+        """Parse the header lines at the start of ``chunk``.
+
+        Returns the byte offset of the first data line, or ``None`` if the
+        whole chunk is header.
+        """
+        pos = 0
+        for line, raw in iter_lines(chunk, first):
+            s = raw.strip()
+            if s and not s.startswith(b"%"):
+                return pos
+            pos += len(raw) + 1
+            self.last_line = line
+            if not s:
+                continue
+            m = _KEY_VALUE.match(s[1:].decode("utf-8", errors="replace").strip())
+            if m is None:
+                continue
+            key, value = m.group(1), m.group(2)
+            if key in self.meta:
+                self.notes.append(
+                    Note(
+                        kind="warning",
+                        message=(
+                            f"{path}:{line}: header key {key!r} given again "
+                            f"(first at line "
+                            f"{self.key_lines[key]}); using the last value {value!r}"
+                        ),
+                        line=line,
+                    )
+                )
+            self.meta[key] = value
+            self.key_lines[key] = line
+        return None
+
+    def get(self, key: str) -> tuple[str, int] | None:
+        """Value and line of ``key`` (case-insensitive), or ``None``."""
+        for k, v in self.meta.items():
+            if k.lower() == key:
+                return v, self.key_lines[k]
+        return None
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """Which column of the data holds what."""
+
+    ncol: int
+    t: int
+    groups: dict[str, NDArray[np.intp]]
+    names: tuple[str, ...]
+
+
+def _layout(header: _Header, path: str) -> tuple[_Layout, list[Note]]:
+    found = header.get("columns")
+    notes: list[Note] = []
+    if found is None:
+        names = DEFAULT_COLUMNS
+        line = None
+    else:
+        value, line = found
+        names = tuple(x for x in re.split(r"[\s,]+", value) if x)
+    lower = [n.lower() for n in names]
+    seen: dict[str, int] = {}
+    for i, n in enumerate(lower):
+        if n in seen:
+            raise LogFormatError(
+                f"columns: {names[i]!r} named twice "
+                f"(columns {seen[n] + 1} and {i + 1})",
+                path=path,
+                line=line,
+                column=names[i],
+            )
+        seen[n] = i
+    if "t" not in seen:
+        raise LogFormatError(
+            "columns: required column 't' (time [s]) is missing",
+            path=path,
+            line=line,
+            column="t",
+        )
+    groups: dict[str, NDArray[np.intp]] = {}
+    for group, cols in GROUPS.items():
+        have = [c for c in cols if c in seen]
+        if not have and group not in REQUIRED_GROUPS:
+            continue
+        missing = [c for c in cols if c not in seen]
+        if missing:
+            what = (
+                "required"
+                if group in REQUIRED_GROUPS
+                else f"{cols[0]}..{cols[-1]} all present or all absent, so"
+            )
+            raise LogFormatError(
+                f"columns: {what} column {missing[0]!r} is missing "
+                f"(have: {' '.join(names)})",
+                path=path,
+                line=line,
+                column=missing[0],
+            )
+        groups[group] = np.array([seen[c] for c in cols], dtype=np.intp)
+    known = {"t", *[c for cols in GROUPS.values() for c in cols]}
+    extra = [names[i] for i, n in enumerate(lower) if n not in known]
+    if extra:
+        notes.append(
+            Note(
+                kind="info",
+                message=f"{path}:{line}: extra column(s) ignored: {', '.join(extra)}",
+                line=line,
+                count=len(extra),
+            )
+        )
+    return _Layout(len(names), seen["t"], groups, names), notes
+
+
+def apply_map(
+    matrix: NDArray[np.float64],
+    x: NDArray[np.float64],
+    out: NDArray[np.float64] | None = None,
+) -> NDArray[np.float64]:
+    """``x @ matrix.T`` for x (n, 6), without BLAS.
+
+    Same result as :func:`~surfid.robot.joints_from_motors` with
+    ``matrix = robot.drive.joint_from_motor``. A multi-threaded BLAS spends
+    far more time synchronising its threads than computing on such skinny
+    products (25x slower on a busy machine), so the readers use einsum's own
+    loops, writing into ``out`` when given.
+
+    Examples
+    --------
+    >>> apply_map(np.diag([1.0, 2, 3, 4, 5, 6]), np.ones((1, 6))).tolist()
+    [[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]]
+    """
+    return np.einsum("nj,ij->ni", x, matrix, out=out)
+
+
+@dataclass(frozen=True)
+class _Converter:
+    """Lab units to SI for one chunk, column by column (runs on the workers).
+
+    Joint groups: ``q = joint_from_motor @ m``, evaluated with the non-zero
+    entries of the matrix only (7 on the IRB-2000) straight from the parsed
+    columns; the wrench: ``raw * raw_signs``; torques as they are.
+    """
+
+    layout: _Layout
+    signs: NDArray[np.float64]
+    terms: tuple[tuple[tuple[int, float], ...], ...]
+
+    @classmethod
+    def of(cls, layout: _Layout, robot: RobotModel) -> _Converter:
+        m = np.array(robot.drive.joint_from_motor)
+        terms = tuple(
+            tuple((j, float(m[i, j])) for j in range(6) if m[i, j] != 0)
+            for i in range(6)
+        )
+        return cls(layout, np.array(robot.sensor.raw_signs), terms)
+
+    def __call__(
+        self, columns: list[NDArray[np.float64]]
+    ) -> dict[str, NDArray[np.float64]]:
+        r = columns[0].shape[0] if columns else 0
+        out = {"t": np.ascontiguousarray(columns[self.layout.t])}
+        for group, idx in self.layout.groups.items():
+            block = np.empty((r, 6))
+            if group in ("q", "q_ref", "qd"):
+                for i, terms in enumerate(self.terms):
+                    col = block[:, i]
+                    if not terms:
+                        col[:] = 0.0
+                        continue
+                    (j0, c0), *rest = terms
+                    np.multiply(columns[idx[j0]], c0, out=col)
+                    for j, c in rest:
+                        col += columns[idx[j]] * c
+            elif group == "wrench":
+                for k, i in enumerate(idx):
+                    np.multiply(columns[i], self.signs[k], out=block[:, k])
+            else:
+                for k, i in enumerate(idx):
+                    block[:, k] = columns[i]
+            out[group] = block
+        return out
+
+
+def _anonymous(shape: tuple[int, ...], dtype: type = np.float64) -> NDArray:
+    """An uninitialised array in its own anonymous memory map.
+
+    Like :func:`numpy.empty`, but numpy's ``madvise(MADV_HUGEPAGE)`` on large
+    arrays is skipped: on kernels that then compact memory on every page
+    fault (``transparent_hugepage/defrag = madvise``, common on VMs) that
+    advice made filling the output arrays four times slower. The memory is
+    returned when the array is garbage-collected.
+    """
+    count = int(np.prod(shape))
+    size = max(count * np.dtype(dtype).itemsize, 1)
+    return np.frombuffer(mmap.mmap(-1, size), dtype=dtype, count=count).reshape(shape)
+
+
+class _Sink:
+    """Output columns in SI, preallocated and filled chunk by chunk.
+
+    Copying each converted chunk straight into the final arrays costs one
+    pass over the numbers and no concatenation. The capacity is estimated
+    from the file size; pages never written are never allocated.
+    """
+
+    def __init__(self, layout: _Layout, capacity: int):
+        self.n = 0
+        self.capacity = max(int(capacity), 16)
+        self.t = _anonymous((self.capacity,))
+        self.lines = _anonymous((self.capacity,), np.int64)
+        self.cols = {g: _anonymous((self.capacity, 6)) for g in layout.groups}
+
+    def _grow(self, need: int) -> None:
+        cap = max(need, int(self.capacity * 1.5))
+
+        def grown(a: NDArray) -> NDArray:
+            b = _anonymous((cap, *a.shape[1:]), a.dtype)
+            b[: self.n] = a[: self.n]
+            return b
+
+        self.t, self.lines = grown(self.t), grown(self.lines)
+        self.cols = {g: grown(a) for g, a in self.cols.items()}
+        self.capacity = cap
+
+    def put(
+        self, pieces: dict[str, NDArray[np.float64]], lines: NDArray[np.int64]
+    ) -> None:
+        """Append one chunk converted by :class:`_Converter` (``t`` and the groups)."""
+        r = lines.shape[0]
+        a, b = self.n, self.n + r
+        if b > self.capacity:
+            self._grow(b)
+        self.t[a:b] = pieces["t"]
+        self.lines[a:b] = lines
+        for group, out in self.cols.items():
+            out[a:b] = pieces[group]
+        self.n = b
+
+    def get(self, group: str) -> NDArray[np.float64] | None:
+        a = self.cols.get(group)
+        return None if a is None else a[: self.n]
+
+
+def _data_lines(chunk: bytes, first: int) -> list[int]:
+    """Numbers of the lines that pandas' C parser reads as data."""
+    return [
+        line for line, raw in iter_lines(chunk, first) if raw.split(b"%", 1)[0].strip()
+    ]
+
+
+def _fast(
+    chunk: bytes, first: int, ncol: int, n_lines: int
+) -> tuple[list[NDArray[np.float64]], NDArray[np.int64]] | None:
+    """Parse a chunk with pandas' C parser; ``None`` if anything is off (rescan).
+
+    Numbers are left to pandas' type inference (faster than forcing float64);
+    a column that is not all numbers comes back as strings or booleans and
+    sends the chunk to the careful scan. Short lines do too: with
+    ``keep_default_na=False`` a missing field is an empty string, not NaN.
+    """
+    import pandas as pd
+
+    try:
+        df = pd.read_csv(
+            io.BytesIO(chunk),
+            sep=r"\s+",
+            comment="%",
+            header=None,
+            quoting=3,
+            keep_default_na=False,
+            na_values=_NA_VALUES,
+            engine="c",
+        )
+        if df.shape[1] != ncol or any(dt.kind not in "fiu" for dt in df.dtypes):
+            return None
+        # column by column: views of pandas' arrays, no (r, ncol) copy
+        columns = [df[c].to_numpy(dtype=np.float64) for c in df.columns]
+    except Exception:  # any complaint of the fast path: rescan line by line
+        return None
+    rows = df.shape[0]
+    if rows == n_lines:
+        return columns, np.arange(first, first + n_lines, dtype=np.int64)
+    lines = _data_lines(chunk, first)
+    if len(lines) != rows:
+        return None
+    return columns, np.array(lines, dtype=np.int64)
+
+
+def _scan(
+    chunk: bytes, first: int, ncol: int, stop_early: bool
+) -> tuple[NDArray[np.float64], NDArray[np.int64], list[BadLine], int | None]:
+    """Parse a chunk line by line; good rows, their lines, bad lines, last data line."""
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    bad: list[BadLine] = []
+    last = None
+    for line, raw in iter_lines(chunk, first):
+        tokens = raw.split(b"%", 1)[0].split()
+        if not tokens:
+            continue
+        if stop_early and bad:
+            last = line  # a data line after a bad one: enough to report it
+            break
+        last = line
+        values, problem = check_fields(tokens, ncol, line, raw)
+        if problem is not None:
+            bad.append(problem)
+            continue
+        rows.append(values)
+        lines.append(line)
+    arr = np.array(rows, dtype=np.float64).reshape(-1, ncol)
+    return arr, np.array(lines, dtype=np.int64), bad, last
+
+
+_Result = tuple[
+    dict[str, NDArray[np.float64]], NDArray[np.int64], list[BadLine], int | None, int
+]
+
+
+def _work(chunk: bytes, convert: _Converter, stop_early: bool) -> _Result:
+    """Parse and convert one chunk on a worker thread, numbering its lines from 1.
+
+    Returns the SI pieces (``t`` and the groups), the line of each row, the
+    bad lines, the last data line and the number of lines in the chunk.
+    """
+    ncol = convert.layout.ncol
+    # numpy counts newlines twice as fast as bytes.count
+    newlines = int(np.count_nonzero(np.frombuffer(chunk, dtype=np.uint8) == 10))
+    n_lines = newlines + (0 if chunk.endswith(b"\n") else 1)
+    fast = _fast(chunk, 1, ncol, n_lines)
+    if fast is None:
+        values, lines, bad, last = _scan(chunk, 1, ncol, stop_early)
+        columns = [values[:, j] for j in range(ncol)]
+    else:
+        columns, lines = fast
+        bad, last = [], (int(lines[-1]) if lines.size else None)
+    return convert(columns), lines, bad, last, n_lines
+
+
+def _not_exc(path: str, line: int, raw: bytes) -> LogFormatError:
+    return LogFormatError(
+        "expected an Exc_handler text log (a '%' header, then lines of "
+        f"whitespace-separated numbers), found {snippet(raw)}",
+        path=path,
+        line=line,
+    )
+
+
+def _first_data_check(path: str, chunk: bytes, first: int) -> None:
+    """Reject text that is plainly another format before parsing it as data.
+
+    The first data line of an Exc_handler log starts with a number; a word
+    there (``#PALSJO``, ``<?xml``, ``name,value``) means another format.
+    """
+    for line, raw in iter_lines(chunk[:65536], first):
+        tokens = raw.split(b"%", 1)[0].split()
+        if not tokens:
+            continue
+        try:
+            float(tokens[0])
+        except ValueError:
+            raise _not_exc(path, line, raw) from None
+        return
+
+
+def read(
+    path: str | os.PathLike[str], robot: RobotModel, options: ReadOptions | None = None
+) -> list[ProbeLog]:
+    """Read an Exc_handler text log; one :class:`ProbeLog` per run.
+
+    Parameters
+    ----------
+    path : path-like
+        The log.
+    robot : RobotModel
+        Gear ratios, coupling and sensor axes used for the conversion to SI.
+    options : ReadOptions, optional
+        Defect handling (skip bad lines, time repair, split runs).
+
+    Returns
+    -------
+    logs : list of ProbeLog
+        Usually one; several when runs are split.
+
+    Raises
+    ------
+    LogFormatError
+        Empty file, header only, binary data or another format, a missing
+        column, a bad data line in the middle, non-monotonic time or
+        concatenated runs (unless the options allow them). The message names
+        the file and line.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from surfid.robot import load_robot
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "run.txt"
+    >>> _ = p.write_text("% columns: t q1 q2 q3 q4 q5 q6 fx fy fz mx my mz\\n"
+    ...                  "0 0 0 0 141.3717 125.6637 -125.6637 1 2 -4 0.5 0.5 0\\n")
+    >>> [log] = read(p, load_robot("irb2000"))
+    >>> np.round(np.degrees(log.q[0]), 3).tolist()
+    [0.0, 0.0, 0.0, 90.0, 90.0, 0.0]
+    >>> np.round(log.wrench[0], 12).tolist()  # fy and my negated, N·dm -> N·m
+    [1.0, -2.0, -4.0, 0.05, -0.05, 0.0]
+    """
+    options = options or ReadOptions()
+    name = str(path)
+    chunks = HashedChunks(path, count_lines=False)
+    stream = iter(chunks)
+    header = _Header()
+    start: tuple[bytes, int] | None = None
+    for chunk, _ in stream:
+        first = header.last_line + 1
+        if first == 1:
+            if b"\x00" in chunk[:65536]:
+                raise LogFormatError(
+                    "expected an Exc_handler text log, found binary data (NUL bytes)",
+                    path=name,
+                    line=1,
+                )
+            chunk = chunk.removeprefix(_BOM)  # written by some Windows editors
+        pos = header.consume(name, chunk, first)
+        if pos is not None:
+            start = (chunk[pos:], header.last_line + 1)
+            break
+    if start is None:
+        if chunks.size == 0:
+            raise LogFormatError(
+                "empty file: expected an Exc_handler text log "
+                "('%' header, then data lines)",
+                path=name,
+            )
+        raise LogFormatError(
+            "header only, no data lines: expected lines of whitespace-separated "
+            "numbers "
+            "after the '%' header",
+            path=name,
+            line=header.last_line or None,
+        )
+    _first_data_check(name, *start)
+    layout, notes = _layout(header, name)
+    data, first_data = start
+    capacity = 16
+    if data:
+        try:
+            size = os.path.getsize(path)
+        except OSError:
+            size = len(data)
+        # bytes per line in the first chunk; a data line has at least 2 per field
+        per_line = max(len(data) / max(data.count(b"\n"), 1), 2.0 * layout.ncol)
+        capacity = int(size / per_line * 1.05) + 16
+    sink = _Sink(layout, capacity)
+    convert = _Converter.of(layout, robot)
+    tracker = BadLineTracker(name, options.skip_bad_lines)
+    if header.get("columns") is None:
+        tracker.hint += (
+            "; without a '% columns:' header the 31 default columns are expected"
+        )
+    last_data = 0
+    # line numbers in the chunk being consumed = relative numbers + offset
+    offset = first_data - 1
+
+    def consume(result: _Result) -> None:
+        nonlocal last_data, offset
+        pieces, lines, bad, last, n_lines = result
+        if offset:
+            lines += offset
+            bad = [replace(b, line=b.line + offset) for b in bad]
+            last = None if last is None else last + offset
+        tracker.feed(bad, last)
+        sink.put(pieces, lines)
+        if last is not None:
+            last_data = last
+        offset += n_lines
+
+    stop_early = not options.skip_bad_lines
+    workers = max(1, min(WORKERS, os.cpu_count() or 1))
+    pool = ThreadPoolExecutor(max_workers=workers)
+    try:
+        queue: deque[Future[_Result]] = deque()
+        data_chunks = itertools.chain([data], (c for c, _ in stream))
+        del data, start  # the chain holds the first chunk until it is parsed
+        for chunk in data_chunks:
+            queue.append(pool.submit(_work, chunk, convert, stop_early))
+            del chunk
+            while len(queue) > workers:
+                consume(queue.popleft().result())
+        while queue:
+            consume(queue.popleft().result())
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    notes = [*header.notes, *notes, *tracker.finish()]
+    if sink.n == 0:
+        if tracker.dropped is not None:  # the only data line was broken
+            raise tracker.dropped.error(name, "no other data line")
+        raise LogFormatError(
+            "no data lines: every data line was skipped (skip_bad_lines)", path=name
+        )
+    if (
+        not chunks.ends_with_newline
+        and last_data
+        and not any(n.line == last_data for n in notes)
+    ):
+        notes.append(
+            Note(
+                kind="warning",
+                message=(
+                    f"{name}:{last_data}: the file does not end with a newline; "
+                    "the last "
+                    "line may have been cut (it was read as complete)"
+                ),
+                line=last_data,
+            )
+        )
+    robot_name = (header.get("robot") or (robot.name, 0))[0]
+    if robot_name != robot.name:
+        notes.append(
+            Note(
+                kind="warning",
+                message=(
+                    f"{name}: the log says robot {robot_name!r}, converted with "
+                    "the robot "
+                    f"description {robot.name!r} ({robot.source})"
+                ),
+            )
+        )
+    period = None
+    h = header.get("h")
+    if h is not None:
+        try:
+            period = float(h[0])
+        except ValueError:
+            notes.append(
+                Note(
+                    kind="warning",
+                    message=(
+                        f"{name}:{h[1]}: h: expected a number [s], got {h[0]!r}; "
+                        "ignored"
+                    ),
+                    line=h[1],
+                )
+            )
+    return build_logs(
+        t=sink.t[: sink.n],
+        q=sink.get("q"),
+        wrench=sink.get("wrench"),
+        q_ref=sink.get("q_ref"),
+        qd=sink.get("qd"),
+        tau=sink.get("tau"),
+        loc=Locator(name, sink.lines[: sink.n]),
+        options=options,
+        declared_period=period,
+        provenance={
+            "source": name,
+            "source_sha256": chunks.sha256,
+            "format": NAME,
+            "robot": robot_name,
+        },
+        meta=header.meta,
+        notes=notes,
+    )
+
+
+_WRITER_KEYS = {"robot", "h", "columns"}
+
+
+def _header_lines(log: ProbeLog, robot: RobotModel, columns: list[str]) -> list[str]:
+    h = log.meta.get("h")
+    if h is None:
+        period = nominal_period(log.t)
+        h = repr(period) if np.isfinite(period) else None
+    lines = ["% Exc_handler log", f"% robot: {log.robot or robot.name}"]
+    if h is not None:
+        lines.append(f"% h: {h}")
+    for key, value in log.meta.items():
+        if key.lower() in _WRITER_KEYS or not _KEY_VALUE.match(f"{key}: x"):
+            continue
+        value = " ".join(str(value).split())
+        lines.append(f"% {key}: {value}")
+    lines.append("% columns: " + " ".join(columns))
+    return lines
+
+
+def write(log: ProbeLog, path: str | os.PathLike[str], robot: RobotModel) -> None:
+    """Write ``log`` as an Exc_handler text log, the exact inverse of :func:`read`.
+
+    Joint values are written in motor radians (``motors_from_joints``), the
+    wrench in the raw left-handed axes with moments in the robot's raw
+    torque unit (N·dm), motor torques as they are. The header carries the
+    robot, ``h``, the log's metadata and a ``% columns:`` line naming the
+    columns written (optional groups the log does not have are left out).
+    Numbers are written with the shortest text that reads back to the same
+    float. The file is written atomically; the output is byte-identical for
+    the same input.
+
+    Parameters
+    ----------
+    log : ProbeLog
+        In SI.
+    path : path-like
+        Destination (replaced if it exists).
+    robot : RobotModel
+        For the motor and raw-sensor conversions.
+    """
+    columns = ["t"]
+    blocks = [log.t[:, None]]
+    for group, cols in GROUPS.items():
+        value = getattr(log, group)
+        if value is None:
+            continue
+        columns.extend(cols)
+        if group in ("q", "q_ref", "qd"):
+            blocks.append(motors_from_joints(robot, value))
+        elif group == "wrench":
+            blocks.append(value / robot.sensor.raw_signs)
+        else:
+            blocks.append(value)
+    head = "\n".join(_header_lines(log, robot, columns)) + "\n"
+
+    def emit(f: BinaryIO) -> None:
+        f.write(head.encode("utf-8"))
+        step = 20000
+        for start in range(0, log.n, step):
+            rows = np.concatenate([b[start : start + step] for b in blocks], axis=1)
+            for text in format_rows(rows):
+                f.write(text.encode("ascii"))
+
+    atomic_write(path, emit)

@@ -1,0 +1,730 @@
+"""Pålsjö logs (``.plog``): several signals, each at its own rate, in one file.
+
+``#signal NAME period= unit= fields=`` header lines declare the signals;
+data lines ``NAME t v1 ... vn`` are interleaved in time order. surfid reads
+the ``joints`` and ``force`` signals (others are listed in the metadata and
+ignored) and puts the forces on the joint time stamps; see
+``docs/formats/plog.md`` for the format, the units and the alignment.
+
+Alignment (:func:`align_force`): the JR3 force signal is usually faster
+(1 kHz) than the joints (200 Hz). Each contiguous stretch of force samples is
+low-pass filtered with a zero-phase Butterworth filter (order 4, cut-off at
+0.8 x the joint Nyquist frequency, :func:`scipy.signal.sosfiltfilt`) and
+then linearly interpolated at the joint stamps. This keeps the 200 Hz joint
+stamps exact (the joints are never resampled), adds no phase lag (the
+forward-backward filter has none, so contact instants do not shift), and
+decimates the force properly instead of aliasing its noise into the band
+that survives. Forces no faster than the joints are only interpolated
+(exactly copied where the stamps coincide). A joint sample with no force
+sample on both sides within one force period is kept but flagged invalid;
+nothing is extrapolated.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from surfid._validate import as_wrench
+from surfid.errors import LogFormatError
+from surfid.io.base import ReadOptions
+from surfid.io.exc import WRENCH_COLUMNS, apply_map
+from surfid.io.runs import (
+    GAP_FACTOR,
+    Locator,
+    finite_rows,
+    finite_time,
+    gap_note,
+    invalid_note,
+    nominal_period,
+    split_time,
+)
+from surfid.io.text import (
+    BadLine,
+    BadLineTracker,
+    HashedChunks,
+    atomic_write,
+    check_fields,
+    format_rows,
+    iter_lines,
+    snippet,
+)
+from surfid.robot.coupling import motors_from_joints
+from surfid.robot.model import RobotModel
+from surfid.session import Note, ProbeLog
+
+NAME = "plog"
+EXTENSIONS = (".plog",)
+
+JOINT_UNITS = ("motor_rad", "joint_rad", "joint_deg")
+"""Units of the joints signal; ``joint_*`` values are joint angles already."""
+
+FORCE_UNITS = {"n,ndm": 0.1, "n,nm": 1.0}
+"""Units of the force signal (force, moment) with the moment factor to N·m."""
+
+FILTER_ORDER = 4
+"""Order of the Butterworth anti-alias filter (applied forwards and backwards)."""
+
+CUTOFF_FRACTION = 0.8
+"""Cut-off of the anti-alias filter as a fraction of the joint Nyquist frequency."""
+
+_KEY = re.compile(rb"^#([A-Za-z_][\w.\-]*)(?:\s+(.*))?$")
+
+
+def sniff(head: bytes, path: Path | None = None) -> bool:
+    """Whether ``head`` starts like a Pålsjö log (``#PALSJO`` or ``#signal`` header).
+
+    Examples
+    --------
+    >>> sniff(b"#PALSJO 1\\n#robot irb2000\\n")
+    True
+    >>> sniff(b"% Exc_handler log\\n")
+    False
+    """
+    s = head.lstrip(b"\xef\xbb\xbf \t\r\n")
+    if s.startswith(b"#PALSJO"):
+        return True
+    return s.startswith(b"#") and b"\n#signal " in b"\n" + s[:65536]
+
+
+@dataclass
+class _Signal:
+    name: str
+    line: int
+    fields: tuple[str, ...]
+    period: float | None
+    unit: str
+    declaration: str
+    rows: list[float] = field(default_factory=list)
+    lines: list[int] = field(default_factory=list)
+    parts: list[NDArray[np.float64]] = field(default_factory=list)
+    line_parts: list[NDArray[np.int64]] = field(default_factory=list)
+
+    @property
+    def width(self) -> int:
+        return 1 + len(self.fields)
+
+    def flush(self) -> None:
+        if self.lines:
+            self.parts.append(
+                np.array(self.rows, dtype=np.float64).reshape(-1, self.width)
+            )
+            self.line_parts.append(np.array(self.lines, dtype=np.int64))
+            self.rows, self.lines = [], []
+
+    def table(self) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+        self.flush()
+        if not self.parts:
+            return np.empty((0, self.width)), np.empty(0, dtype=np.int64)
+        return np.concatenate(self.parts), np.concatenate(self.line_parts)
+
+
+def _declare(path: str, line: int, raw: bytes) -> _Signal:
+    text = raw.decode("utf-8", errors="replace").strip()
+    tokens = text.split()
+    if len(tokens) < 2:
+        raise LogFormatError(
+            "expected '#signal NAME period=... unit=... fields=...', got "
+            f"{snippet(raw)}",
+            path=path,
+            line=line,
+        )
+    name, opts = tokens[1], {}
+    for tok in tokens[2:]:
+        key, eq, value = tok.partition("=")
+        if not eq or not key:
+            raise LogFormatError(
+                f"signal {name}: expected key=value, got {tok!r}", path=path, line=line
+            )
+        opts[key.lower()] = value
+    fields = tuple(x for x in opts.get("fields", "").split(",") if x)
+    if not fields:
+        raise LogFormatError(
+            f"signal {name}: expected fields=f1,f2,... (the values in data order)",
+            path=path,
+            line=line,
+        )
+    period = None
+    if "period" in opts:
+        try:
+            period = float(opts["period"])
+        except ValueError:
+            period = float("nan")
+        if not (np.isfinite(period) and period > 0):
+            raise LogFormatError(
+                f"signal {name}: period: expected a positive number [s], got "
+                f"{opts['period']!r}",
+                path=path,
+                line=line,
+            )
+    return _Signal(
+        name, line, fields, period, opts.get("unit", ""), " ".join(tokens[2:])
+    )
+
+
+@dataclass
+class _Parsed:
+    signals: dict[str, _Signal]
+    meta: dict[str, str]
+    notes: list[Note]
+    sha256: str
+
+
+def _parse(path: str, options: ReadOptions) -> _Parsed:
+    chunks = HashedChunks(path)
+    signals: dict[str, _Signal] = {}
+    by_bytes: dict[bytes, _Signal] = {}
+    meta: dict[str, str] = {}
+    tracker = BadLineTracker(path, options.skip_bad_lines)
+    seen_first = False
+    for chunk, first in chunks:
+        if first == 1:
+            if b"\x00" in chunk[:65536]:
+                raise LogFormatError(
+                    "expected a Pålsjö log (text), found binary data (NUL bytes)",
+                    path=path,
+                    line=1,
+                )
+            chunk = chunk.removeprefix(b"\xef\xbb\xbf")  # UTF-8 byte order mark
+        for line, raw in iter_lines(chunk, first):
+            s = raw.strip()
+            if not s:
+                continue
+            if not seen_first:
+                seen_first = True
+                if not s.startswith(b"#"):
+                    raise LogFormatError(
+                        "expected a Pålsjö log starting with a '#PALSJO' or '#signal' "
+                        f"header line, found {snippet(raw)}",
+                        path=path,
+                        line=line,
+                    )
+            if s.startswith(b"#"):
+                _header_line(path, line, s, raw, signals, by_bytes, meta)
+                continue
+            parts = s.split()
+            sig = by_bytes.get(parts[0])
+            if sig is None:
+                name = parts[0].decode("utf-8", errors="replace")
+                prefix = len(parts) == 1 and any(k.startswith(name) for k in signals)
+                tracker.feed(
+                    [
+                        BadLine(
+                            line,
+                            f"unknown signal {name!r}: expected one of "
+                            f"{', '.join(signals) or '(none declared)'}",
+                            raw,
+                            cut_short=prefix,
+                        )
+                    ],
+                    line,
+                )
+                continue
+            values, bad = check_fields(parts[1:], sig.width, line, raw)
+            if bad is not None:
+                problem = (
+                    f"signal {sig.name}: {bad.problem} (t and {sig.width - 1} values)"
+                )
+                tracker.feed([BadLine(line, problem, raw, bad.cut_short)], line)
+                continue
+            if tracker.pending is not None:
+                tracker.feed([], line)
+            sig.rows.extend(values)
+            sig.lines.append(line)
+        for sig in signals.values():
+            sig.flush()
+    if chunks.size == 0:
+        raise LogFormatError(
+            "empty file: expected a Pålsjö log ('#PALSJO' header, '#signal' "
+            "lines, data)",
+            path=path,
+        )
+    notes = tracker.finish()
+    return _Parsed(signals, meta, notes, chunks.sha256)
+
+
+def _header_line(
+    path: str,
+    line: int,
+    s: bytes,
+    raw: bytes,
+    signals: dict[str, _Signal],
+    by_bytes: dict[bytes, _Signal],
+    meta: dict[str, str],
+) -> None:
+    if s.startswith(b"#signal") and (len(s) == 7 or s[7:8].isspace()):
+        sig = _declare(path, line, raw)
+        old = signals.get(sig.name)
+        if old is not None:
+            if old.declaration != sig.declaration:
+                raise LogFormatError(
+                    f"signal {sig.name} declared again with different settings "
+                    "(first at "
+                    f"line {old.line}): {old.declaration!r} vs {sig.declaration!r}",
+                    path=path,
+                    line=line,
+                )
+            return
+        signals[sig.name] = sig
+        by_bytes[sig.name.encode("utf-8")] = sig
+        return
+    m = _KEY.match(s)
+    if m is None:  # '# comment'
+        return
+    key = m.group(1).decode("ascii")
+    value = (m.group(2) or b"").decode("utf-8", errors="replace").strip()
+    meta["palsjo" if key == "PALSJO" else key] = value
+
+
+def _joints(
+    sig: _Signal, values: NDArray[np.float64], robot: RobotModel, path: str
+) -> NDArray[np.float64]:
+    if len(sig.fields) != 6:
+        raise LogFormatError(
+            f"signal joints: expected 6 fields, got {len(sig.fields)} "
+            f"({','.join(sig.fields)})",
+            path=path,
+            line=sig.line,
+        )
+    unit = sig.unit or "motor_rad"
+    if unit == "motor_rad":
+        return apply_map(np.array(robot.drive.joint_from_motor), values)
+    if unit == "joint_rad":
+        return np.ascontiguousarray(values)
+    if unit == "joint_deg":
+        return np.radians(values)
+    raise LogFormatError(
+        f"signal joints: unit: expected one of {', '.join(JOINT_UNITS)}, got {unit!r}",
+        path=path,
+        line=sig.line,
+    )
+
+
+def _force(
+    sig: _Signal, values: NDArray[np.float64], robot: RobotModel, path: str
+) -> tuple[NDArray[np.float64], list[Note]]:
+    notes = []
+    unit_key = re.sub(r"[\s*·]", "", sig.unit or "N,Ndm").lower()
+    if unit_key not in FORCE_UNITS:
+        raise LogFormatError(
+            f"signal force: unit: expected N,Ndm or N,Nm, got {sig.unit!r}",
+            path=path,
+            line=sig.line,
+        )
+    if len(sig.fields) != 6:
+        raise LogFormatError(
+            f"signal force: expected 6 fields (fx,fy,fz,mx,my,mz), got "
+            f"{len(sig.fields)} ({','.join(sig.fields)})",
+            path=path,
+            line=sig.line,
+        )
+    names = [f.lower() for f in sig.fields]
+    if sorted(names) == sorted(WRENCH_COLUMNS):
+        values = values[:, [names.index(c) for c in WRENCH_COLUMNS]]
+    else:
+        notes.append(
+            Note(
+                kind="warning",
+                message=(
+                    f"{path}:{sig.line}: force fields {','.join(sig.fields)} "
+                    "are not named "
+                    "fx,fy,fz,mx,my,mz; taken in that order"
+                ),
+                line=sig.line,
+            )
+        )
+    factor = np.sign(robot.sensor.raw_signs) * np.array(
+        [1, 1, 1, *[FORCE_UNITS[unit_key]] * 3]
+    )
+    return values * factor, notes
+
+
+def align_force(
+    t_joints: NDArray[np.float64],
+    t_force: NDArray[np.float64],
+    wrench: NDArray[np.float64],
+    period_joints: float,
+    period_force: float,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], str]:
+    """Put a force signal onto the joint time stamps.
+
+    Parameters
+    ----------
+    t_joints : ndarray, shape (n,)
+        Joint time stamps [s], strictly increasing.
+    t_force : ndarray, shape (m,)
+        Force time stamps [s], strictly increasing.
+    wrench : ndarray, shape (m, 6)
+        Wrench [N, N·m]; rows with NaN/Inf are not used.
+    period_joints, period_force : float
+        Nominal sample periods [s].
+
+    Returns
+    -------
+    wrench_joints : ndarray, shape (n, 6)
+        Wrench at the joint stamps; NaN where not covered.
+    covered : ndarray of bool, shape (n,)
+        Whether a valid force sample lies on both sides of the joint stamp
+        within one contiguous force stretch (or exactly at it).
+    method : str
+        What was done, for the notes.
+
+    Examples
+    --------
+    >>> tf = np.arange(0, 0.2, 0.001); tj = np.arange(0, 0.2, 0.005)
+    >>> w = np.tile([0.0, 0, -4, 0, 0, 0], (tf.size, 1))
+    >>> wj, ok, how = align_force(tj, tf, w, 0.005, 0.001)
+    >>> bool(ok.all()), np.allclose(wj[:, 2], -4.0)
+    (True, True)
+    """
+    from scipy import signal
+
+    m = t_force.shape[0]
+    n = t_joints.shape[0]
+    ok_f = np.isfinite(wrench).all(axis=1)
+    brk = np.zeros(m, dtype=bool)
+    if m > 1 and np.isfinite(period_force):
+        brk[1:] = np.diff(t_force) > GAP_FACTOR * period_force
+    brk[1:] |= ~ok_f[1:] | ~ok_f[:-1]
+    seg = np.cumsum(brk)
+    filtered = np.where(ok_f[:, None], wrench, 0.0)
+    decimate = (
+        np.isfinite(period_force)
+        and np.isfinite(period_joints)
+        and period_force < 0.99 * period_joints
+    )
+    if decimate:
+        cutoff = CUTOFF_FRACTION * 0.5 / period_joints
+        sos = signal.butter(
+            FILTER_ORDER, cutoff, btype="low", fs=1.0 / period_force, output="sos"
+        )
+        padlen = 3 * (2 * len(sos) + 1)
+        edges = np.flatnonzero(
+            np.diff(np.concatenate([[-1], seg, [seg[-1] + 1 if m else 0]]))
+        )
+        short = 0
+        for a, b in itertools.pairwise(edges):
+            if not ok_f[a]:
+                continue
+            if b - a > padlen:
+                filtered[a:b] = signal.sosfiltfilt(sos, wrench[a:b], axis=0)
+            else:
+                short += b - a
+        method = (
+            f"force at {1 / period_force:.4g} Hz put on the "
+            f"{1 / period_joints:.4g} Hz joint "
+            f"stamps: zero-phase Butterworth low-pass (order {FILTER_ORDER}, cut-off "
+            f"{cutoff:.4g} Hz = {CUTOFF_FRACTION} x joint Nyquist, "
+            "scipy.signal.sosfiltfilt) "
+            "on each contiguous force stretch, then linear interpolation"
+        )
+        if short:
+            method += (
+                f" ({short} force samples in stretches too short to filter "
+                "used unfiltered)"
+            )
+    else:
+        method = (
+            "force no faster than the joints: linear interpolation at the joint stamps "
+            "(exact where the stamps coincide)"
+        )
+    if m == 0 or n == 0:
+        return np.full((n, 6), np.nan), np.zeros(n, dtype=bool), method
+    k = np.searchsorted(t_force, t_joints, side="right") - 1
+    k0 = np.clip(k, 0, m - 1)
+    k1 = np.clip(k + 1, 0, m - 1)
+    exact = (k >= 0) & (t_force[k0] == t_joints) & ok_f[k0]
+    between = (k >= 0) & (k + 1 < m) & (seg[k0] == seg[k1]) & ok_f[k0] & ok_f[k1]
+    covered = exact | between
+    span = t_force[k1] - t_force[k0]
+    frac = np.where(
+        between & (span > 0),
+        (t_joints - t_force[k0]) / np.where(span > 0, span, 1.0),
+        0.0,
+    )
+    frac = np.where(exact, 0.0, frac)
+    out = filtered[k0] + frac[:, None] * (filtered[k1] - filtered[k0])
+    out[~covered] = np.nan
+    return out, covered, method
+
+
+def read(
+    path: str | os.PathLike[str], robot: RobotModel, options: ReadOptions | None = None
+) -> list[ProbeLog]:
+    """Read a Pålsjö log; one :class:`ProbeLog` per run, forces on the joint stamps.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.plog`` file.
+    robot : RobotModel
+        Gear ratios, coupling and sensor axes for the conversion to SI.
+    options : ReadOptions, optional
+        Defect handling.
+
+    Returns
+    -------
+    logs : list of ProbeLog
+
+    Raises
+    ------
+    LogFormatError
+        Empty file, another format, no joints or force signal, bad
+        declarations, a bad data line in the middle, time stamp defects the
+        options do not allow; the message names the file and line.
+    """
+    options = options or ReadOptions()
+    name = str(path)
+    parsed = _parse(name, options)
+    signals, meta, notes = parsed.signals, parsed.meta, list(parsed.notes)
+    for required in ("joints", "force"):
+        if required not in signals:
+            raise LogFormatError(
+                f"no {required!r} signal: expected a '#signal {required} "
+                "period=... unit=... "
+                f"fields=...' header line (declared: {', '.join(signals) or 'none'})",
+                path=name,
+            )
+    tables = {k: sig.table() for k, sig in signals.items()}
+    for k in ("joints", "force"):
+        if tables[k][0].shape[0] == 0:
+            raise LogFormatError(
+                f"no {k!r} samples: expected data lines '{k} t v1 ... vn' "
+                "after the header",
+                path=name,
+            )
+    for k, sig in signals.items():
+        if k in ("joints", "force"):
+            continue
+        meta[f"signal.{k}"] = f"{sig.declaration} samples={tables[k][0].shape[0]}"
+        notes.append(
+            Note(
+                kind="info",
+                message=(
+                    f"{name}:{sig.line}: signal {k!r} "
+                    f"({tables[k][0].shape[0]} samples) ignored"
+                ),
+                line=sig.line,
+            )
+        )
+    jv, jl = tables["joints"]
+    fv, fl = tables["force"]
+    q = _joints(signals["joints"], jv[:, 1:], robot, name)
+    w, f_notes = _force(signals["force"], fv[:, 1:], robot, name)
+    notes.extend(f_notes)
+    runs = {}
+    for label, t, lines, decl in (
+        ("joints", jv[:, 0], jl, signals["joints"].period),
+        ("force", fv[:, 0], fl, signals["force"].period),
+    ):
+        loc = Locator(name, lines, f"{label} ")
+        keep, t_notes = finite_time(t, loc)
+        rows = np.arange(t.shape[0]) if keep is None else np.flatnonzero(keep)
+        loc = loc.take(rows)
+        if rows.size == 0:
+            raise LogFormatError(
+                f"no {label} sample has a finite time stamp", path=name
+            )
+        period = nominal_period(t[rows], decl)
+        parts, s_notes = split_time(t[rows], loc, options, period)
+        notes.extend(t_notes + s_notes)
+        runs[label] = ([rows[p] for p in parts], period)
+    j_runs, pj = runs["joints"]
+    f_runs, pf = runs["force"]
+    if len(j_runs) != len(f_runs):
+        raise LogFormatError(
+            f"the joints split into {len(j_runs)} run(s) but the force into "
+            f"{len(f_runs)}: "
+            "cannot pair them",
+            path=name,
+        )
+    robot_name = meta.get("robot") or robot.name
+    if robot_name != robot.name:
+        notes.append(
+            Note(
+                kind="warning",
+                message=(
+                    f"{name}: the log says robot {robot_name!r}, converted with "
+                    "the robot "
+                    f"description {robot.name!r} ({robot.source})"
+                ),
+            )
+        )
+    logs = []
+    methods = set()
+    results = []
+    for jr, fr in zip(j_runs, f_runs, strict=True):
+        wj, covered, method = align_force(jv[jr, 0], fv[fr, 0], w[fr], pj, pf)
+        methods.add(method)
+        results.append((jr, fr, wj, covered))
+    meta["alignment"] = "; ".join(sorted(methods))
+    notes.append(Note(kind="info", message=f"{name}: {meta['alignment']}"))
+    for k, (jr, fr, wj, covered) in enumerate(results):
+        run_notes = list(notes)
+        tj = jv[jr, 0]
+        jloc = Locator(name, jl[jr], "joints ")
+        floc = Locator(name, fl[fr], "force ")
+        if len(results) > 1:
+            run_notes.append(
+                Note(
+                    kind="split",
+                    message=(
+                        f"run {k} of {len(results)}: {jloc.where(0)} to "
+                        f"{jloc.where(tj.size - 1)}"
+                    ),
+                    line=jloc.line(0),
+                    count=int(tj.size),
+                )
+            )
+        joints_ok = finite_rows(q[jr])
+        valid = joints_ok & covered
+        for note in (
+            invalid_note(covered, jloc, "no valid force sample around the joint stamp"),
+            invalid_note(joints_ok, jloc, "NaN/Inf joint values"),
+            _bad_force_note(w[fr], floc),
+            gap_note(tj, jloc, pj),
+            gap_note(fv[fr, 0], floc, pf),
+        ):
+            if note is not None:
+                run_notes.append(note)
+        logs.append(
+            ProbeLog(
+                t=tj,
+                q=q[jr],
+                wrench=wj,
+                valid=valid,
+                source=name,
+                source_sha256=parsed.sha256,
+                format=NAME,
+                robot=robot_name,
+                meta=meta,
+                notes=tuple(run_notes),
+                run=k,
+            )
+        )
+    return logs
+
+
+def _bad_force_note(wrench: NDArray[np.float64], loc: Locator) -> Note | None:
+    bad = np.flatnonzero(~finite_rows(wrench))
+    if bad.size == 0:
+        return None
+    return Note(
+        kind="invalid",
+        message=(
+            f"{loc.path}: {bad.size} force sample(s) with NaN/Inf values not "
+            "used for the "
+            f"alignment, at {loc.places(bad)}"
+        ),
+        line=loc.line(int(bad[0])),
+        count=int(bad.size),
+    )
+
+
+_READER_KEYS = {"palsjo", "robot", "alignment"}
+
+
+def _period_text(t: NDArray[np.float64]) -> str | None:
+    p = nominal_period(t)
+    return None if not np.isfinite(p) else repr(float(f"{p:.9g}"))
+
+
+def write(
+    log: ProbeLog,
+    path: str | os.PathLike[str],
+    robot: RobotModel,
+    *,
+    force_t: ArrayLike | None = None,
+    force_raw: ArrayLike | None = None,
+) -> None:
+    """Write ``log`` as a Pålsjö log, the inverse of :func:`read`.
+
+    The joints are written at the log's stamps in motor radians; the force
+    either at the same stamps (from ``log.wrench``) or, when ``force_t`` and
+    ``force_raw`` are given, as a signal at its own rate (the simulator writes
+    1 kHz forces this way; reading such a file filters and interpolates them
+    onto the joint stamps). Forces go in the raw left-handed axes with
+    moments in N·dm (``unit=N,Ndm``). Lines are in time order, joints before
+    force at equal stamps. Deterministic and atomic.
+
+    Parameters
+    ----------
+    log : ProbeLog
+        In SI.
+    path : path-like
+        Destination (replaced if it exists).
+    robot : RobotModel
+        For the motor and raw-sensor conversions.
+    force_t : array-like, shape (m,), optional
+        Time stamps of the force signal [s], strictly increasing.
+    force_raw : array-like, shape (m, 6), optional
+        The force signal at ``force_t``: wrench [N, N·m] in frame S, in SI
+        like every ProbeLog (the writer converts it to the raw lab axes and
+        units). Give both or neither.
+
+    Raises
+    ------
+    ValueError
+        Only one of ``force_t``/``force_raw`` given, or their shapes disagree.
+    """
+    if (force_t is None) != (force_raw is None):
+        raise ValueError("force_t and force_raw: expected both or neither")
+    if force_t is None:
+        ft, fw = log.t, log.wrench
+    else:
+        ft = np.asarray(force_t, dtype=np.float64)
+        fw = as_wrench(force_raw, "force_raw")
+        if ft.ndim != 1 or fw.shape != (ft.shape[0], 6):
+            raise ValueError(
+                "force_t, force_raw: expected shapes (m,) and (m, 6), got "
+                f"{ft.shape} and {fw.shape}"
+            )
+        if ft.shape[0] > 1 and np.any(np.diff(ft) <= 0):
+            raise ValueError("force_t: expected strictly increasing time stamps")
+    factor = np.sign(robot.sensor.raw_signs) * np.array([1, 1, 1, 0.1, 0.1, 0.1])
+    joints = np.column_stack([log.t, motors_from_joints(robot, log.q)])
+    force = np.column_stack([ft, fw / factor])
+    lines = [
+        f"#PALSJO {log.meta.get('palsjo', '1') or '1'}",
+        f"#robot {log.robot or robot.name}",
+    ]
+    for key, value in log.meta.items():
+        if (
+            key in _READER_KEYS
+            or key.startswith("signal.")
+            or not _KEY.match(f"#{key}".encode())
+        ):
+            continue
+        lines.append(f"#{key} {' '.join(str(value).split())}".rstrip())
+    for label, t, decl in (
+        ("joints", log.t, "unit=motor_rad fields=j1,j2,j3,j4,j5,j6"),
+        ("force", ft, "unit=N,Ndm fields=fx,fy,fz,mx,my,mz"),
+    ):
+        period = _period_text(t)
+        lines.append(
+            f"#signal {label}" + (f" period={period}" if period else "") + f" {decl}"
+        )
+    head = "\n".join(lines) + "\n"
+    text_j = "".join(format_rows(joints, prefix="joints ")).splitlines(keepends=True)
+    text_f = "".join(format_rows(force, prefix="force ")).splitlines(keepends=True)
+    order = np.argsort(np.concatenate([log.t, ft]), kind="stable")
+    merged = text_j + text_f
+
+    def emit(f: BinaryIO) -> None:
+        f.write(head.encode("utf-8"))
+        step = 20000
+        for start in range(0, order.size, step):
+            f.write(
+                "".join(merged[i] for i in order[start : start + step].tolist()).encode(
+                    "ascii"
+                )
+            )
+
+    atomic_write(path, emit)
