@@ -68,7 +68,12 @@ class Note:
 
 
 def _frozen(x, name: str, shape: tuple[int | None, ...], dtype=np.float64):
-    arr = np.array(x, dtype=dtype)
+    # A read-only view, not a copy, when the input already has the right dtype
+    # and layout: sessions are large and are built once from fresh arrays.
+    arr = np.asarray(x, dtype=dtype)
+    if not arr.flags.c_contiguous:
+        arr = np.ascontiguousarray(arr)
+    arr = arr.view()
     if arr.ndim != len(shape) or any(
         s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)
     ):
@@ -114,6 +119,10 @@ class ProbeLog:
         Provenance: every repair, skip and doubt.
     run : int
         0-based index of this run within the source file.
+
+    Arrays are stored as read-only views of the arrays given (no copy when
+    they are already float64 and C-contiguous): do not modify the inputs
+    after building a ProbeLog.
     """
 
     t: NDArray[np.float64]

@@ -11,11 +11,16 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import logging
+import os
 import sys
 
 import click
 
 from surfid import __version__
+
+# numpy's madvise(MADV_HUGEPAGE) on large arrays makes filling fresh memory
+# several times slower on some VMs; the CLI's arrays are large and short-lived.
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
 
 # command name -> (module, attribute, one-line help shown by --help)
 COMMANDS: dict[str, tuple[str, str, str]] = {

@@ -41,7 +41,7 @@ def joints_from_motors(robot: RobotModel, motors: ArrayLike) -> NDArray[np.float
     [0.0, 0.0, 0.0, 90.0, 90.0, 0.0]
     """
     m = as_joints(motors, "motors")
-    return m @ robot.drive.joint_from_motor.T
+    return _apply(robot.drive.joint_from_motor, m)
 
 
 def motors_from_joints(robot: RobotModel, joints: ArrayLike) -> NDArray[np.float64]:
@@ -59,4 +59,17 @@ def motors_from_joints(robot: RobotModel, joints: ArrayLike) -> NDArray[np.float
         Motor angles [motor rad] or velocities [motor rad/s].
     """
     q = as_joints(joints, "joints")
-    return q @ robot.drive.motor_from_joint.T
+    return _apply(robot.drive.motor_from_joint, q)
+
+
+def _apply(matrix: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``x @ matrix.T`` term by term over the non-zero entries.
+
+    The coupling matrices are sparse (diagonal plus the wrist term); a BLAS
+    matmul on (n, 6) arrays is slower and multi-threaded for nothing.
+    """
+    out = np.zeros(x.shape)
+    for i in range(6):
+        for j in np.flatnonzero(matrix[i]):
+            out[..., i] += matrix[i, j] * x[..., j]
+    return out
