@@ -58,7 +58,8 @@ def _unit(v: ArrayLike, name: str) -> NDArray[np.float64]:
     norm = float(np.linalg.norm(arr))
     if norm < 1e-12:
         raise ValueError(f"{name}: expected a non-zero vector, got {arr.tolist()}")
-    arr = arr / norm
+    if abs(norm - 1.0) > 1e-15:  # leave unit vectors bit-identical (idempotent)
+        arr = arr / norm
     arr.setflags(write=False)
     return arr
 
@@ -95,7 +96,13 @@ def _perpendicular(n: NDArray[np.float64]) -> NDArray[np.float64]:
 def _frame_matrix(
     origin: NDArray[np.float64], x: NDArray[np.float64], z: NDArray[np.float64]
 ) -> NDArray[np.float64]:
-    y = np.cross(z, x)
+    y = np.array(
+        [
+            z[1] * x[2] - z[2] * x[1],
+            z[2] * x[0] - z[0] * x[2],
+            z[0] * x[1] - z[1] * x[0],
+        ]
+    )
     out = np.eye(4)
     out[:3, 0], out[:3, 1], out[:3, 2], out[:3, 3] = x, y, z, origin
     return out
@@ -150,7 +157,9 @@ def _grid_faces(rows: int, cols: int) -> NDArray[np.int64]:
     )
 
 
-def _trimesh(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> trimesh.Trimesh:
+def _trimesh(
+    vertices: NDArray[np.float64], faces: NDArray[np.int64]
+) -> trimesh.Trimesh:
     import trimesh  # lazy: heavy import
 
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
@@ -192,6 +201,16 @@ class Plane:
             raise ValueError(f"offset: expected a finite value, got {self.offset!r}")
         object.__setattr__(self, "offset", off)
 
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return bool(
+            np.array_equal(self.normal, other.normal) and self.offset == other.offset
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.normal.tobytes(), self.offset))
+
     @classmethod
     def from_point_normal(cls, point: ArrayLike, normal: ArrayLike) -> Plane:
         """Plane through ``point`` [m] with outward ``normal`` (normalised)."""
@@ -214,7 +233,9 @@ class Plane:
         p = _points(points)
         return p - self.signed_distance(p)[:, None] * self.normal
 
-    def intersect_ray(self, origins: ArrayLike, directions: ArrayLike) -> NDArray[np.float64]:
+    def intersect_ray(
+        self, origins: ArrayLike, directions: ArrayLike
+    ) -> NDArray[np.float64]:
         """Distance [m] along each ray to the plane, shape (n,); NaN if no hit.
 
         Directions are normalised; rays parallel to the plane or pointing away
@@ -267,7 +288,11 @@ class Plane:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description: ``{"kind", "normal", "offset"}`` in SI."""
-        return {"kind": self.kind, "normal": self.normal.tolist(), "offset": self.offset}
+        return {
+            "kind": self.kind,
+            "normal": self.normal.tolist(),
+            "offset": self.offset,
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Plane:
@@ -311,14 +336,35 @@ class Cylinder:
     def __post_init__(self) -> None:
         a = np.array(_unit(self.axis_direction, "axis_direction"))
         if a[int(np.argmax(np.abs(a)))] < 0.0:
-            a = -a
+            a = 0.0 - a  # "0.0 -" avoids negative zeros
         p = np.array(_vec3(self.axis_point, "axis_point"))
-        p = p - (p @ a) * a
+        along = float(p @ a)
+        if abs(along) > 1e-14 * max(float(np.linalg.norm(p)), 1e-300):  # idempotent
+            p = p - along * a + 0.0
         a.setflags(write=False)
         p.setflags(write=False)
         object.__setattr__(self, "axis_direction", a)
         object.__setattr__(self, "axis_point", p)
         object.__setattr__(self, "radius", _positive(self.radius, "radius"))
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return bool(
+            np.array_equal(self.axis_point, other.axis_point)
+            and np.array_equal(self.axis_direction, other.axis_direction)
+            and self.radius == other.radius
+        )
+
+    def __hash__(self) -> int:
+        return hash(
+            (
+                self.kind,
+                self.axis_point.tobytes(),
+                self.axis_direction.tobytes(),
+                self.radius,
+            )
+        )
 
     def _radial(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         w = p - self.axis_point
@@ -337,7 +383,9 @@ class Cylinder:
         p = _points(points)
         return p - self.signed_distance(p)[:, None] * self.normal_at(p)
 
-    def intersect_ray(self, origins: ArrayLike, directions: ArrayLike) -> NDArray[np.float64]:
+    def intersect_ray(
+        self, origins: ArrayLike, directions: ArrayLike
+    ) -> NDArray[np.float64]:
         """Distance [m] along each ray to the first hit, shape (n,); NaN if none.
 
         A ray starting inside the cylinder hits it on the way out.
@@ -454,6 +502,16 @@ class Sphere:
         object.__setattr__(self, "center", _vec3(self.center, "center"))
         object.__setattr__(self, "radius", _positive(self.radius, "radius"))
 
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        return bool(
+            np.array_equal(self.center, other.center) and self.radius == other.radius
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.kind, self.center.tobytes(), self.radius))
+
     def signed_distance(self, points: ArrayLike) -> NDArray[np.float64]:
         """Signed orthogonal distance [m], shape (n,); positive outside."""
         return np.linalg.norm(_points(points) - self.center, axis=1) - self.radius
@@ -466,7 +524,9 @@ class Sphere:
         """Closest points on the sphere [m], shape (n, 3); NaN at the centre."""
         return self.center + self.radius * self.normal_at(points)
 
-    def intersect_ray(self, origins: ArrayLike, directions: ArrayLike) -> NDArray[np.float64]:
+    def intersect_ray(
+        self, origins: ArrayLike, directions: ArrayLike
+    ) -> NDArray[np.float64]:
         """Distance [m] along each ray to the first hit, shape (n,); NaN if none."""
         o = _points(origins, "origins") - self.center
         d = _unit_directions(directions)
@@ -509,7 +569,7 @@ class Sphere:
         u = _safe_normalize(p - self.center) @ f[:3, :3]
         polar = float(np.arccos(np.clip(u[:, 2].min(), -1.0, 1.0)))
         k = max(int(segments), 3)
-        rings = max(2, int(math.ceil(k * polar / (2.0 * np.pi))) + 1)
+        rings = max(2, math.ceil(k * polar / (2.0 * np.pi)) + 1)
         theta = np.linspace(0.0, polar, rings)[1:]
         phi = np.linspace(0.0, 2.0 * np.pi, k, endpoint=False)
         st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
@@ -519,7 +579,9 @@ class Sphere:
         ).reshape(-1, 3)
         verts_local = np.vstack([[0.0, 0.0, 1.0], grid])
         j = np.arange(k)
-        faces = [np.stack([np.zeros(k, dtype=np.int64), 1 + j, 1 + (j + 1) % k], axis=1)]
+        faces = [
+            np.stack([np.zeros(k, dtype=np.int64), 1 + j, 1 + (j + 1) % k], axis=1)
+        ]
         for r in range(rings - 2):
             a0 = 1 + r * k + j
             a1 = 1 + r * k + (j + 1) % k
@@ -531,7 +593,11 @@ class Sphere:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready description in SI."""
-        return {"kind": self.kind, "center": self.center.tolist(), "radius": self.radius}
+        return {
+            "kind": self.kind,
+            "center": self.center.tolist(),
+            "radius": self.radius,
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Sphere:

@@ -1,6 +1,6 @@
 """Local (minimal) parametrisations of the primitives and their Jacobians.
 
-Refinement, RANSAC's local optimisation and the Cramér–Rao bound all work in a
+Refinement, RANSAC's local optimisation and the Cramér-Rao bound all work in a
 small parameter vector ``theta`` defined relative to an object frame ``F``
 (4, 4) whose origin lies on the model (see ``docs/fitting.md``):
 
@@ -60,14 +60,20 @@ PARAM_GROUPS: dict[str, dict[str, tuple[str, ...]]] = {
 
 def _dot(p: NDArray[np.float64], v: NDArray[np.float64]) -> NDArray[np.float64]:
     """Row-wise dot of (n, 3) with a (3,) vector, without BLAS."""
-    return p[:, 0] * v[0] + p[:, 1] * v[1] + p[:, 2] * v[2]
+    return np.einsum("ij,j->i", p, v)
+
+
+def frame_columns(
+    x: NDArray[np.float64], frame: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Coordinates u, v, z (each (n,)) of points ``x`` (n, 3) [m] in ``frame``."""
+    r, o = frame[:3, :3], frame[:3, 3]
+    return tuple(_dot(x, r[:, k]) - float(o @ r[:, k]) for k in range(3))  # type: ignore[return-value]
 
 
 def to_frame(x: NDArray[np.float64], frame: NDArray[np.float64]) -> NDArray[np.float64]:
     """Coordinates (n, 3) of points ``x`` (n, 3) [m] in ``frame`` (4, 4)."""
-    w = x - frame[:3, 3]
-    r = frame[:3, :3]
-    return np.stack([_dot(w, r[:, 0]), _dot(w, r[:, 1]), _dot(w, r[:, 2])], axis=1)
+    return np.stack(frame_columns(x, frame), axis=1)
 
 
 def vectors_to_frame(
@@ -118,7 +124,9 @@ def local_parameters(model: Primitive, frame: np.ndarray) -> NDArray[np.float64]
     if isinstance(model, Sphere):
         c = r.T @ (model.center - o)
         return np.array([c[0], c[1], c[2], model.radius])
-    raise TypeError(f"model: expected Plane, Cylinder or Sphere, got {type(model).__name__}")
+    raise TypeError(
+        f"model: expected Plane, Cylinder or Sphere, got {type(model).__name__}"
+    )
 
 
 def model_from_local(
@@ -158,7 +166,7 @@ class NormalEquations:
 
     ``h_d = Σ w J_dᵀ J_d``, ``g_d = Σ w J_dᵀ d``, ``s_d = Σ w d²`` for the
     distances and the same with suffix ``_n`` for the normal residuals; divide
-    by sigma² of each and add to get the Gauss–Newton system.
+    by sigma² of each and add to get the Gauss-Newton system.
     """
 
     s_d: float
@@ -180,17 +188,16 @@ def residuals(
         d = _dot(x, model.normal) - model.offset
         return d, (None if n is None else _dot(n, model.normal))
     if isinstance(model, Cylinder):
-        a = model.axis_direction
-        w = x - model.axis_point
+        a, q = model.axis_direction, model.axis_point  # q·a = 0 (canonical)
+        w = x - q
         wa = _dot(w, a)
-        rad = w - wa[:, None] * a
-        h = np.sqrt(np.einsum("ij,ij->i", rad, rad))
+        h = np.sqrt(np.maximum(np.einsum("ij,ij->i", w, w) - wa * wa, 0.0))
         d = h - model.radius
         if n is None:
             return d, None
         with np.errstate(invalid="ignore", divide="ignore"):
-            cos = np.einsum("ij,ij->i", n, rad) / h
-        return d, np.nan_to_num(cos, nan=-1.0)
+            cos = (np.einsum("ij,ij->i", n, w) - wa * _dot(n, a)) / h
+        return d, np.where(h > 0.0, cos, -1.0)
     w = x - model.center
     g = np.sqrt(np.einsum("ij,ij->i", w, w))
     d = g - model.radius
@@ -198,7 +205,7 @@ def residuals(
         return d, None
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = np.einsum("ij,ij->i", n, w) / g
-    return d, np.nan_to_num(cos, nan=-1.0)
+    return d, np.where(g > 0.0, cos, -1.0)
 
 
 def cost_terms(
@@ -220,73 +227,138 @@ def normal_equations(
     n: NDArray[np.float64] | None,
     w: NDArray[np.float64],
 ) -> NormalEquations:
-    """Gauss–Newton sums at ``theta = 0`` of ``model`` in ``frame``.
+    """Gauss-Newton sums at ``theta = 0`` of ``model`` in ``frame``.
 
     ``frame`` must be centred on the model (``model.frame(...)``). With
     ``n`` None only the Jacobians are needed (residual terms are zero), as for
-    the Cramér–Rao bound at the true surface points.
+    the Cramér-Rao bound at the true surface points. Jacobians are built with
+    one row per parameter, shape (k, n).
     """
-    loc = to_frame(x, frame)
-    u, v, z = loc[:, 0], loc[:, 1], loc[:, 2]
-    nl = None if n is None else vectors_to_frame(n, frame)
     sw = float(np.sum(w))
     if isinstance(model, Plane):
-        jd = np.stack([u, v, -np.ones_like(u)], axis=1)
-        d = z
-        h_n = np.diag([sw, sw, 0.0])
-        if nl is None:
-            g_n, s_n = np.zeros(3), 0.0
-        else:
-            g_n = -np.array([np.sum(w * nl[:, 0]), np.sum(w * nl[:, 1]), 0.0])
-            s_n = float(np.sum(w * (2.0 - 2.0 * nl[:, 2])))
-        return _assemble(jd, d if nl is not None else None, w, h_n, g_n, s_n)
+        return _plane_normal_equations(frame, x, n, w, sw)
+    u, v, z = frame_columns(x, frame)
+    nl = (
+        None
+        if n is None
+        else np.stack([_dot(n, frame[:3, k]) for k in range(3)], axis=1)
+    )
     if isinstance(model, Cylinder):
         h = np.sqrt(u * u + v * v)
         h1, h2 = u / h, v / h
-        jd = np.stack([-z * h1, -z * h2, -h1, -h2, -np.ones_like(u)], axis=1)
-        d = h - model.radius
+        jd = np.empty((5, u.size))
+        jd[0], jd[1], jd[2], jd[3], jd[4] = -z * h1, -z * h2, -h1, -h2, -1.0
         # normal Jacobian J_n = -dĥ/dθ in the orthonormal basis (t̂, e3),
-        # t̂ = (-ĥ2, ĥ1, 0) the direction around the axis
-        zeros = np.zeros_like(u)
-        jt = -np.stack([z * h2 / h, -z * h1 / h, h2 / h, -h1 / h, zeros], axis=1)
-        je = -np.stack([-h1, -h2, zeros, zeros, zeros], axis=1)
-        h_n = _gram(jt, w) + _gram(je, w)
+        # t̂ = (-ĥ2, ĥ1, 0) the direction around the axis; the e3 part only
+        # involves the tilts
+        zh = z / h
+        jt = np.empty((5, u.size))
+        jt[0], jt[1], jt[2], jt[3], jt[4] = -zh * h2, zh * h1, -h2 / h, h1 / h, 0.0
+        je = np.stack([h1, h2])
+        h_n = _gram(jt, w)
+        h_n[:2, :2] += _gram(je, w)
         if nl is None:
-            g_n, s_n = np.zeros(5), 0.0
-        else:
-            r_t = -nl[:, 0] * h2 + nl[:, 1] * h1
-            r_e = nl[:, 2]
-            g_n = _gvec(jt, r_t, w) + _gvec(je, r_e, w)
-            cos = nl[:, 0] * h1 + nl[:, 1] * h2
-            s_n = float(np.sum(w * (2.0 - 2.0 * cos)))
-        return _assemble(jd, d if nl is not None else None, w, h_n, g_n, s_n)
+            return _assemble(jd, None, w, h_n, np.zeros(5), 0.0)
+        r_t = -nl[:, 0] * h2 + nl[:, 1] * h1
+        g_n = _gvec(jt, r_t, w)
+        g_n[:2] += _gvec(je, nl[:, 2], w)
+        cos = nl[:, 0] * h1 + nl[:, 1] * h2
+        s_n = float(np.sum(w * (2.0 - 2.0 * cos)))
+        return _assemble(jd, h - model.radius, w, h_n, g_n, s_n)
     g = np.sqrt(u * u + v * v + z * z)
-    gh = loc / g[:, None]
-    jd = np.concatenate([-gh, -np.ones((u.size, 1))], axis=1)
-    d = g - model.radius
+    gh = np.stack([u, v, z]) / g  # (3, n) unit directions
+    jd = np.empty((4, u.size))
+    jd[:3] = -gh
+    jd[3] = -1.0
     # J_n[:, j] = (e_j - ĝ_j ĝ) / g for the centre; zero for the radius
     wg = w / (g * g)
-    h_c = np.diag(np.full(3, np.sum(wg))) - _gram(gh, wg)
     h_n = np.zeros((4, 4))
-    h_n[:3, :3] = h_c
+    h_n[:3, :3] = np.diag(np.full(3, np.sum(wg))) - _gram(gh, wg)
     if nl is None:
-        g_n, s_n = np.zeros(4), 0.0
-    else:
-        cos = np.einsum("ij,ij->i", nl, gh)
-        proj = (nl - cos[:, None] * gh) / g[:, None]  # J_nᵀ r_n per point
-        g_n = np.append(np.sum(w[:, None] * proj, axis=0), 0.0)
-        s_n = float(np.sum(w * (2.0 - 2.0 * cos)))
-    return _assemble(jd, d if nl is not None else None, w, h_n, g_n, s_n)
+        return _assemble(jd, None, w, h_n, np.zeros(4), 0.0)
+    nt = nl.T
+    cos = nt[0] * gh[0] + nt[1] * gh[1] + nt[2] * gh[2]
+    # J_nᵀ r_n per point: (n_obs - cos ĝ) / g
+    g_n = np.zeros(4)
+    g_n[:3] = np.einsum("in,n->i", nt - cos * gh, w / g)
+    s_n = float(np.sum(w * (2.0 - 2.0 * cos)))
+    return _assemble(jd, g - model.radius, w, h_n, g_n, s_n)
+
+
+@dataclass(frozen=True, slots=True)
+class PlaneMoments:
+    """Weighted moments that fix every plane sum: ``Σw``, the weighted
+    centroid (3,), the centred scatter ``Σ w (x-c)(x-c)ᵀ`` (3, 3) and
+    ``Σ w n`` (3,)."""
+
+    sw: float
+    centroid: NDArray[np.float64]
+    scatter: NDArray[np.float64]
+    normal_sum: NDArray[np.float64]
+
+
+def plane_moments(
+    x: NDArray[np.float64], n: NDArray[np.float64] | None, w: NDArray[np.float64]
+) -> PlaneMoments:
+    """One pass over the points (n, 3) [m]; ``n`` None gives a zero normal sum."""
+    sw = float(np.sum(w))
+    c = np.einsum("ij,i->j", x, w) / sw
+    xc = np.ascontiguousarray((x - c).T)  # (3, n)
+    scatter = np.einsum("in,jn->ij", xc * w, xc)
+    nsum = np.zeros(3) if n is None else np.einsum("ij,i->j", n, w)
+    return PlaneMoments(sw, c, scatter, nsum)
+
+
+def plane_equations(frame: NDArray[np.float64], m: PlaneMoments) -> NormalEquations:
+    """Plane normal equations from moments: with u, v, z the frame coordinates,
+    J_d = [u, v, -1], d = z and J_n = [-e1, -e2, 0]."""
+    r, o = frame[:3, :3], frame[:3, 3]
+    sw = m.sw
+    mu = r.T @ (sw * (m.centroid - o))  # [Σu, Σv, Σz]
+    a = r.T @ m.scatter @ r + np.outer(mu, mu) / sw
+    h_d = np.array(
+        [[a[0, 0], a[0, 1], -mu[0]], [a[0, 1], a[1, 1], -mu[1]], [-mu[0], -mu[1], sw]]
+    )
+    h_n = np.diag([sw, sw, 0.0])
+    nsum = r.T @ m.normal_sum
+    g_d = np.array([a[0, 2], a[1, 2], -mu[2]])
+    g_n = -np.array([nsum[0], nsum[1], 0.0])
+    return NormalEquations(
+        float(a[2, 2]), float(2.0 * sw - 2.0 * nsum[2]), h_d, h_n, g_d, g_n
+    )
+
+
+def plane_cost(model: Plane, m: PlaneMoments) -> tuple[float, float]:
+    """``Σ w d²`` and ``Σ w |n_obs - n_model|²`` of a plane, from moments."""
+    nn = model.normal
+    mean_d = float(nn @ m.centroid) - model.offset
+    s_d = float(nn @ m.scatter @ nn) + m.sw * mean_d * mean_d
+    return s_d, float(2.0 * m.sw - 2.0 * (nn @ m.normal_sum))
+
+
+def _plane_normal_equations(
+    frame: NDArray[np.float64],
+    x: NDArray[np.float64],
+    n: NDArray[np.float64] | None,
+    w: NDArray[np.float64],
+    sw: float,
+) -> NormalEquations:
+    eq = plane_equations(frame, plane_moments(x, n, w))
+    if n is None:
+        return NormalEquations(0.0, 0.0, eq.h_d, eq.h_n, np.zeros(3), np.zeros(3))
+    return eq
 
 
 def _gram(j: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.einsum("ni,nj->ij", j * w[:, None], j)
+    """``Σ_n w_n j[:, n] j[:, n]ᵀ`` for ``j`` of shape (k, n)."""
+    return np.einsum("in,jn->ij", j * w, j)
 
 
 def _gvec(
     j: NDArray[np.float64], r: NDArray[np.float64], w: NDArray[np.float64]
 ) -> NDArray[np.float64]:
-    return np.sum(j * (w * r)[:, None], axis=0)
+    """``Σ_n w_n r_n j[:, n]`` for ``j`` of shape (k, n)."""
+    return np.einsum("in,n->i", j, w * r)
 
 
 def _assemble(
