@@ -163,7 +163,8 @@ def ingest(
                 out_dir.mkdir(parents=True, exist_ok=True)
                 tmp = final.with_name(f".{final.name}.ingest-{os.getpid()}.tmp")
                 try:
-                    write_session(log, tmp, robot, options=options)
+                    write_session(log, tmp, robot, options=options,
+                                  extra_topics=contact_topic(log, robot))
                 except (OSError, ValueError) as err:
                     raise SurfidError(f"{src}: cannot write {final}: {err}") from err
                 staged.append((tmp, final, _brief(log), src))
@@ -397,3 +398,20 @@ def _human(report: dict[str, Any]) -> str:
 
 
 __all__ = ["info", "ingest"]
+
+
+def contact_topic(log, robot) -> dict:
+    """The gravity-compensated contact wrench as the session's ``/wrench_contact`` topic.
+
+    Uses the payload of the robot description (recorded in the session's
+    ``robot`` metadata); samples with NaN/Inf stay NaN.
+    """
+    import numpy as np
+
+    from surfid.wrench import compensate_gravity
+
+    w = np.full(log.wrench.shape, np.nan)
+    ok = np.isfinite(log.q).all(axis=1) & np.isfinite(log.wrench).all(axis=1)
+    if ok.any():
+        w[ok] = compensate_gravity(robot, log.q[ok], log.wrench[ok])
+    return {"/wrench_contact": (log.t, w, "sensor")}

@@ -259,3 +259,25 @@ def test_info_on_garbage_is_a_one_line_error(runner, logs):
     res = runner.invoke(main, ["info", str(logs["bad"])])
     assert res.exit_code == 1
     assert "garbage.dat" in res.output and "Traceback" not in res.output
+
+
+def test_ingest_stores_gravity_compensated_contact_wrench(runner, tmp_path, repo_dir):
+    # issue 4, item 5: the compensated wrench is its own topic next to the raw one.
+    # The q5 sweep is free air: gravity compensation with the bundled payload
+    # (7.0 kg, COG 139 mm on z_S) must leave only the sensor noise (~0.7 N).
+    import numpy as np
+
+    from surfid.session_file import read_session
+
+    out = tmp_path / "sweep.mcap"
+    res = runner.invoke(main, ["ingest", str(repo_dir / "sample_logs" / "q5_sweep.txt"),
+                               "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    log, meta = read_session(out)
+    series = meta.extra_topics["/wrench_contact"]
+    assert series.frame_id == "sensor"
+    f_contact = np.asarray(series.wrench)[:, :3]
+    f_raw = log.wrench[:, :3]
+    # raw readings swing by up to m*g = 68.7 N over the sweep; compensated ones do not
+    assert np.ptp(f_raw[:, 2]) > 50
+    assert np.median(np.linalg.norm(f_contact, axis=1)) < 2.0
