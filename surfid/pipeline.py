@@ -275,6 +275,7 @@ def analyse_logs(
 
     per_run = []
     bias_info = []
+    bias_by_run: dict[int, Any] = {}
     t_wrench = t_filter = t_segment = t_geometry = 0.0
     step("wrench")
     for i, log in enumerate(logs):
@@ -291,6 +292,7 @@ def analyse_logs(
         t0 = time.perf_counter()
         valid = np.asarray(log.valid, bool)
         bias = None
+        free = None
         if opts.remove_bias:
             free = _free_air(robot, log, cutoff, seg_params)
             try:
@@ -330,6 +332,7 @@ def analyse_logs(
         t_segment += t3 - t2
         t_geometry += t4 - t3
         per_run.append((i, log, comp, filtered, seg, geo))
+        bias_by_run[i] = (bias, _free_noise(comp, free) if bias is not None else None)
     step("filter")
     step("segment")
     step("geometry")
@@ -342,6 +345,7 @@ def analyse_logs(
     t_all, run_all, q_all, nf, nf_raw, used, tcp = [], [], [], [], [], [], []
     pts, nrm, ptime, prun, fbase, wts, angles, angle_w = [], [], [], [], [], [], [], []
     segments, seg_dicts = [], []
+    rots, ufs, bsig = [], [], []
     n_in_contact = 0
     for i, log, comp, filtered, seg, geo in per_run:
         t_all.append(log.t)
@@ -353,6 +357,9 @@ def analyse_logs(
         tcp.append(geo.centers_base)
         n_in_contact += int(np.count_nonzero(seg.in_contact))
         keep = geo.weights > 0
+        rots.append(_sensor_rotations(robot, log.q[keep]))
+        ufs.append(geo.use_force[keep])
+        bsig.append(_bias_terms(log, bias_by_run.get(i), log.t[keep]))
         pts.append(geo.points_base[keep])
         nrm.append(geo.normals_base[keep])
         ptime.append(log.t[keep])
@@ -371,6 +378,9 @@ def analyse_logs(
     point_time = np.concatenate(ptime)
     point_run = np.concatenate(prun)
     force_base = np.concatenate(fbase)
+    point_rot = np.concatenate(rots) if rots else np.zeros((0, 3, 3))
+    point_use_force = np.concatenate(ufs) if ufs else np.zeros(0, bool)
+    point_bias_sigma = np.concatenate(bsig) if bsig else np.zeros((0, 4))
     n_samples = int(sum(log.n for _, log, *_ in per_run))
     if points.shape[0] == 0:
         fmax = max((float(np.nanmax(s.normal_force)) for *_, s, _ in per_run
@@ -387,6 +397,8 @@ def analyse_logs(
                 f"{fit_idx.size} for the fit (max_points)", count=points.shape[0] - fit_idx.size)
         points, normals, weights = points[fit_idx], normals[fit_idx], weights[fit_idx]
         point_time, point_run, force_base = point_time[fit_idx], point_run[fit_idx], force_base[fit_idx]
+        point_rot, point_use_force = point_rot[fit_idx], point_use_force[fit_idx]
+        point_bias_sigma = point_bias_sigma[fit_idx]
 
     step("fit")
     t5 = time.perf_counter()
@@ -394,11 +406,14 @@ def analyse_logs(
                             angle_threshold=opts.angle_threshold, kinds=list(kinds),
                             min_inliers=opts.min_inliers, max_surfaces=opts.max_surfaces,
                             rng=seed, weights=weights)
+    extras = (force_base, point_rot, point_use_force, point_bias_sigma, robot)
     fits = _reselect(list(fits), points, normals, weights, point_time, point_run, kinds, opts,
-                     seed, col)
+                     seed, col, extras)
     fits = _merge_compatible(fits, points, normals, weights, opts, col)
     inflated = [_inflate(f, points, normals, point_time, point_run) for f in fits]
     fits = [f for f, _ in inflated]
+    fits = [_add_bias_covariance(f, points, normals, weights, force_base, point_rot,
+                                 point_use_force, point_bias_sigma, robot, opts) for f in fits]
     inflation = tuple(tau for _, tau in inflated)
     col.timing["fit"] = time.perf_counter() - t5
     assigned = np.zeros(points.shape[0], bool)
@@ -413,6 +428,12 @@ def analyse_logs(
         col.add("info", "fit", f"{n_left} of {points.shape[0]} contact points belong to no "
                 "identified surface (outliers, edges or too small patches)", count=n_left)
     for k, f in enumerate(fits):
+        width = _line_width(points[np.asarray(f.inliers, bool)])
+        if f.kind == "plane" and width < LINE_WIDTH:
+            col.add("warning", "fit", f"surface {k} (plane): its points lie along one line "
+                    f"({width * 1e3:.1f} mm wide), so the curvature across the line is not "
+                    "observed: a cylinder whose axis runs along the line (a post probed "
+                    "along its axis) looks the same; probe across it to tell")
         if f.poorly_determined:
             col.add("warning", "fit", f"surface {k} ({f.kind}): the probed region fixes "
                     f"{', '.join(f.poorly_determined)} poorly (see stderr)")
@@ -467,6 +488,165 @@ def analyse_logs(
     return data, contact, wrench
 
 
+BIAS_DRIFT_RATE = 0.04
+"""Random-walk density [N/sqrt(s)] of the sensor-offset drift assumed between
+and beyond the free-air knots (0.16 N after 16 s, 0.25 N after 40 s): the
+JR3's slow temperature drift, as the simulator models it (0.5 N over a 300 s
+correlation time). The offset in contact is not observable, so its
+uncertainty enters the reported standard errors (:func:`_add_bias_covariance`)."""
+
+
+def _sensor_rotations(robot, q) -> np.ndarray:
+    """Sensor-to-base rotations (m, 3, 3) at joint angles q (m, 6)."""
+    from surfid.robot.kinematics import forward_kinematics
+
+    q = np.asarray(q, float)
+    if q.shape[0] == 0:
+        return np.zeros((0, 3, 3))
+    return np.asarray(forward_kinematics(robot, q, "sensor"))[:, :3, :3]
+
+
+def _free_noise(comp: np.ndarray, free) -> np.ndarray | None:
+    """Robust per-sample noise [N] of the compensated force in free air, per axis."""
+    if free is None:
+        return None
+    f = np.asarray(comp)[np.asarray(free, bool), :3]
+    f = f[np.isfinite(f).all(axis=1)]
+    if f.shape[0] < 10:
+        return None
+    return 1.4826 * np.median(np.abs(f - np.median(f, axis=0)), axis=0)
+
+
+def _bias_terms(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
+    """Knot noise [N] per force axis of S and the age [s] of the offset estimate at t.
+
+    Returns shape (n, 4): the standard uncertainty of the offset at the knots
+    (1.25 sigma / sqrt(samples per knot), the noise of a median) and the
+    drift "age": the time to the nearest knot (a Brownian-bridge equivalent
+    ``d1 d2 / (d1 + d2)`` between two knots). Without an estimate, no knot
+    noise and the age is the time since the start of the run (the sensor was
+    zeroed at the reset pose before it).
+    """
+    t = np.asarray(t, float)
+    bias, noise = entry if entry is not None else (None, None)
+    out = np.zeros((t.size, 4))
+    if bias is None:
+        out[:, 3] = np.maximum(t - float(np.nanmin(log.t)), 0.0)
+        return out
+    kt = np.asarray(bias.knot_times, float)
+    per_knot = max(bias.n_free / max(kt.size, 1), 1.0)
+    noise = np.zeros(3) if noise is None else np.asarray(noise, float)
+    out[:, :3] = 1.2533 * noise / math.sqrt(per_knot)
+    pos = np.searchsorted(kt, t)
+    before = np.where(pos > 0, t - kt[np.maximum(pos - 1, 0)], np.inf)
+    after = np.where(pos < kt.size, kt[np.minimum(pos, kt.size - 1)] - t, np.inf)
+    inside = np.isfinite(before) & np.isfinite(after)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bridge = np.where(inside, before * after / np.maximum(before + after, 1e-12), 0.0)
+    out[:, 3] = np.maximum(np.where(inside, bridge, np.minimum(before, after)), 0.0)
+    return out
+
+
+def _bias_sigma(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
+    """Standard uncertainty [N] of the sensor offset (force axes of S) at times t:
+    the knot noise and a random walk of :data:`BIAS_DRIFT_RATE` over the age
+    (:func:`_bias_terms`)."""
+    terms = _bias_terms(log, entry, t)
+    return np.sqrt(terms[:, :3] ** 2 + BIAS_DRIFT_RATE**2 * terms[:, 3:4])
+
+
+BIAS_BLOCKS = 6
+"""Blocks of the random-walk drift in :func:`_bias_covariance` (by age quantiles)."""
+
+
+def _bias_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force, terms,
+                     robot, opts: FitOptions) -> np.ndarray | None:
+    """Covariance of a model's local parameters due to the sensor-offset uncertainty.
+
+    The offset error of a sample is the knot error (common to all samples)
+    plus the drift since the knot, a random walk in the age of the estimate:
+    modelled as independent increments over :data:`BIAS_BLOCKS` age blocks,
+    each shared by all samples older than the block's start. Along z_S it
+    changes the spring compression (1 N is 2.9 mm along the tool axis: plane
+    offset, radius); across it turns every force-direction normal by
+    ``b / |F|``, and a drift between two raster lines turns them differently,
+    which reads as curvature. The sensitivity of the local parameters to each
+    (axis, block) perturbation comes from refitting perturbed points and
+    normals (finite differences). None if it cannot be computed.
+    """
+    from surfid.fit import refine
+    from surfid.fit.local import local_parameters
+
+    if x.shape[0] < 10:
+        return None
+    k = robot.tool.spring_constant
+    tip = robot.tool.tip_radius
+    q = BIAS_DRIFT_RATE**2
+    frame = np.asarray(frame)
+
+    def solve(xx, nn):
+        g = refine(xx, nn, model, distance_threshold=opts.distance_threshold * 10,
+                   angle_threshold=min(opts.angle_threshold * 3, math.radians(80)),
+                   sigma_d=sigma_d, sigma_n=sigma_n, weights=w, reclassify=False)
+        return local_parameters(g.model, frame)
+
+    try:
+        base = solve(x, n)
+    except FitError:
+        return None
+    fnorm = np.maximum(np.linalg.norm(f, axis=1), 1e-6)
+    age = terms[:, 3]
+    sig_knot = np.sqrt(np.average(terms[:, :3] ** 2, axis=0, weights=w))
+    edges = np.unique(np.concatenate([[0.0], np.quantile(age, np.linspace(0, 1, BIAS_BLOCKS + 1))]))
+    # (selection of samples, variance) of each perturbation
+    parts = [(np.ones(x.shape[0], bool), sig_knot)]
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        if hi > lo:
+            parts.append((age > lo, np.full(3, q * (hi - lo)) ** 0.5))
+    delta = 0.05  # [N]
+    cov = np.zeros((base.size, base.size))
+    for sel, sig in parts:
+        for c in range(3):
+            if sig[c] <= 0 or not sel.any():
+                continue
+            e = rot[:, :, c] * delta * sel[:, None]  # offset on axis c of S, base axes
+            dn = (e - np.einsum("ij,ij->i", e, n)[:, None] * n) / fnorm[:, None]
+            dn[~use_force] = 0.0
+            # an offset +delta on Fz_S lowers the normal force -Fz by delta: less
+            # compression, the ball centre further along +z_S (into the surface)
+            dp = (delta * sel * rot[:, c, 2] / k)[:, None] * rot[:, :, 2] - tip * dn
+            try:
+                th = solve(x + dp, n + dn)
+            except FitError:
+                continue
+            jac = (th - base) / delta
+            cov += sig[c] ** 2 * np.outer(jac, jac)
+    return cov
+
+
+def _add_bias_covariance(fit, points, normals, weights, force_base, rot, use_force,
+                         terms, robot, opts: FitOptions):
+    """Add the sensor-offset uncertainty (:func:`_bias_covariance`) to a fit.
+
+    An offset error is invisible in the residuals, so neither the fitter's
+    covariance nor the autocorrelation inflation sees it.
+    """
+    import dataclasses
+
+    inl = np.flatnonzero(np.asarray(fit.inliers, bool))
+    if inl.size < 10 or terms.shape[0] != points.shape[0]:
+        return fit
+    cov_sys = _bias_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, points[inl],
+                               normals[inl], weights[inl], force_base[inl], rot[inl],
+                               use_force[inl], terms[inl], robot, opts)
+    if cov_sys is None or not np.all(np.isfinite(cov_sys)):
+        return fit
+    cov = np.asarray(fit.covariance) + cov_sys
+    stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
+              for j, name in enumerate(fit.param_names)}
+    return dataclasses.replace(fit, covariance=cov, stderr=stderr)
+
+
 def _time_ordered_tau(fit, x, n, t, r) -> float:
     """Autocorrelation time of a fit's residuals over points x, n in time order."""
     from surfid.fit.local import residuals
@@ -497,6 +677,22 @@ def _robust_cost(model, x, n, w, sd: float, sn: float, td: float, ta: float,
     return float(np.sum(w * np.where(inl, chi, cap)))
 
 
+LINE_WIDTH = 5e-3
+"""Width [m] (4 standard deviations across the main direction, in the surface)
+below which a plane's points are one probing line, whose curvature across the
+line is unobserved (:func:`_line_width`)."""
+
+
+def _line_width(x: np.ndarray) -> float:
+    """Spread [m] of points across their main direction within their best plane
+    (4 times the middle singular value of the centred points / sqrt(n))."""
+    x = np.asarray(x, float)
+    if x.shape[0] < 3:
+        return 0.0
+    sv = np.linalg.svd(x - x.mean(axis=0), compute_uv=False)
+    return float(4.0 * sv[1] / math.sqrt(x.shape[0]))
+
+
 FIT_PARAMS = {"plane": 3, "sphere": 4, "cylinder": 5}
 """Parameter count of each kind (as ``Primitive.n_params``)."""
 
@@ -507,7 +703,7 @@ stderr corrected for correlated residuals)."""
 
 
 def _reselect(fits, points, normals, weights, point_time, point_run, kinds, opts: FitOptions,
-              seed, col: _Collector):
+              seed, col: _Collector, extras=None):
     """Re-run the model selection of each surface with the effective sample size.
 
     The robust BIC of :func:`surfid.fit.select_model` charges ``ln n`` per
@@ -585,6 +781,9 @@ def _reselect(fits, points, normals, weights, point_time, point_run, kinds, opts
         if len(best) == 1 and best[0].kind != "plane" and plane is not None:
             # curvature 1/R significant only if R / stderr(R) > CURVATURE_SIGMA
             se_r = float(best[0].stderr.get("radius", math.inf)) * math.sqrt(tau)
+            if extras is not None:  # and the sensor-offset uncertainty
+                se_r = math.hypot(se_r, _bias_radius_stderr(best[0], idx, x, n, w, extras,
+                                                            opts))
             if not best[0].model.radius > CURVATURE_SIGMA * se_r:
                 best = plane
         if len(best) == 1 and best[0].kind == f.kind:
@@ -601,6 +800,23 @@ def _reselect(fits, points, normals, weights, point_time, point_run, kinds, opts
                 f"accounted for (effective sample size n / {tau:.0f}); kept instead",
                 count=idx.size)
     return out
+
+
+def _bias_radius_stderr(fit, idx, x, n, w, extras, opts: FitOptions) -> float:
+    """Standard error of a curved fit's radius due to the sensor offset (0 if unknown)."""
+    force_base, rot, use_force, terms, robot = extras
+    if terms.shape[0] <= int(idx.max(initial=0)):
+        return 0.0
+    sub = np.asarray(fit.inliers, bool)
+    if sub.size != x.shape[0]:  # the surface's own fit: a mask over all points
+        sub = sub[idx]
+    j = idx[sub]
+    cov = _bias_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, x[sub], n[sub],
+                           w[sub], force_base[j], rot[j], use_force[j], terms[j], robot, opts)
+    if cov is None:
+        return 0.0
+    r = list(fit.param_names).index("radius")
+    return float(math.sqrt(max(cov[r, r], 0.0)))
 
 
 MERGE_FRACTION = 0.9
@@ -784,7 +1000,67 @@ def _free_air(robot, log: ProbeLog, cutoff: float, seg_params) -> np.ndarray:
         np.add.at(mark, starts, 1)
         np.add.at(mark, stops, -1)
         near = np.cumsum(mark)[:-1] > 0
-    return valid & ~near
+    return valid & ~near & ~_still_touching(robot, log, state, f)
+
+
+BIAS_CLEARANCE = 1.0e-3
+"""Height [m] the unloaded tip ball must clear, along the outward normal, the
+surface it last touched (or touches next) for a sample to count as free air."""
+
+BIAS_LATERAL = 0.1
+"""Distance [m] across the normal within which that clearance test applies."""
+
+
+def _still_touching(robot, log: ProbeLog, state: np.ndarray, force: np.ndarray) -> np.ndarray:
+    """Samples off contact at which the pen may still rest on the surface.
+
+    A pause between contacts is free air only if the tool was lifted by more
+    than the spring compression: at a contact's first or last sample ``j``
+    the touching ball centre is the unloaded one ``U_j`` raised by the
+    compression ``c_j`` along the outward normal ``n_j`` (the tool axis), so
+    a sample ``k`` nearby (within :data:`BIAS_LATERAL` across ``n_j``) whose
+    unloaded ball centre ``U_k`` has ``(U_k - U_j) . n_j < c_j +``
+    :data:`BIAS_CLEARANCE` may still touch (below the exit force). Its
+    "free-air" median would be the light contact force, not the sensor
+    offset: raster lifts shorter than the compression (10 mm at 4 N, which is
+    11.4 mm) do that, and such a stretch read as free air biased the offset
+    by the contact force.
+
+    Parameters
+    ----------
+    state : ndarray of bool, shape (n,)
+        Preliminary contacts (hysteresis).
+    force : ndarray, shape (n,)
+        Filtered normal force [N] (for the compression at the edges).
+    """
+    from surfid.contact import contact_geometry
+
+    n = log.n
+    out = np.zeros(n, bool)
+    on = np.asarray(state, bool)
+    valid = np.asarray(log.valid, bool)
+    prev = np.concatenate([[False], on[:-1]])
+    nxt = np.concatenate([on[1:], [False]])
+    edges = np.flatnonzero(on & (~prev | ~nxt))  # first and last samples of contacts
+    off = np.flatnonzero(~on & valid)
+    if edges.size == 0 or off.size == 0:
+        return out
+    q = np.where(valid[:, None], log.q, 0.0)
+    geo = contact_geometry(robot, log.t, q, np.zeros((n, 6)), estimator="tool",
+                           compensate_spring=False)
+    unloaded, normal = geo.centers_base, geo.normals_tool
+    comp = np.nan_to_num(np.maximum(force[edges], 0.0)) / robot.tool.spring_constant
+    pos = np.searchsorted(edges, off)
+    for side in (pos - 1, pos):  # the contact edge before and after each sample
+        ok = (side >= 0) & (side < edges.size)
+        j, k = side[ok], off[ok]
+        e = edges[j]
+        d = unloaded[k] - unloaded[e]
+        height = np.einsum("ij,ij->i", d, normal[e])
+        lateral = np.linalg.norm(d - height[:, None] * normal[e], axis=1)
+        touch = (height < comp[j] + BIAS_CLEARANCE) & (lateral < BIAS_LATERAL)
+        out[k[touch]] = True
+    return out
 
 
 def _payload_dict(robot) -> dict[str, Any]:

@@ -9,6 +9,7 @@ points, outward normals and weights for the fitters. See ``docs/contact.md``.
 from surfid.contact.geometry import (
     DEFAULT_FORCE_SCALE,
     DEFAULT_MAX_DISAGREEMENT,
+    DEFAULT_MAX_TURN_RATE,
     DEFAULT_SPEED_SCALE,
     DEFAULT_VELOCITY_CUTOFF_HZ,
     ESTIMATORS,
@@ -38,6 +39,7 @@ __all__ = [
     "DEFAULT_EXIT_FORCE",
     "DEFAULT_FORCE_SCALE",
     "DEFAULT_MAX_DISAGREEMENT",
+    "DEFAULT_MAX_TURN_RATE",
     "DEFAULT_MIN_DURATION",
     "DEFAULT_SETTLE_BAND",
     "DEFAULT_SETTLE_TIME",

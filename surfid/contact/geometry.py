@@ -65,6 +65,11 @@ friction it leaves the tool tilted by atan(mu) from the normal (11° at
 mu = 0.2, 17° at mu = 0.3); a larger disagreement is not a plausible contact
 (cable drag, a compensation error, an edge), and the tool axis is used."""
 
+DEFAULT_MAX_TURN_RATE = math.radians(2.0)
+"""Angular rate [rad/s] of the tool axis above which ``"auto"`` does not take
+the tool axis as the normal (the controller is still reorienting the tool;
+the thesis' reorientation turns it by up to 45° in a few seconds)."""
+
 _TINY_FORCE = 1e-6  # [N] below this the force direction is undefined
 _TINY_SPEED = 1e-9  # [m/s] below this the sliding direction is undefined
 
@@ -364,6 +369,7 @@ def contact_geometry(
     force_scale: float = DEFAULT_FORCE_SCALE,
     max_disagreement: float = DEFAULT_MAX_DISAGREEMENT,
     max_gap: float | None = None,
+    max_turn_rate: float = DEFAULT_MAX_TURN_RATE,
 ) -> ContactGeometry:
     """Tip-ball centres, contact points, normals and weights of a probing run.
 
@@ -388,7 +394,10 @@ def contact_geometry(
         friction-corrected force direction, or, per sample, the force
         direction where it is trustworthy (speed at least ``speed_scale`` when
         friction is removed, and within ``max_disagreement`` of the tool
-        axis) and the tool axis elsewhere.
+        axis) or where the tool axis is still turning (faster than
+        ``max_turn_rate``: the reorientation), and the tool axis elsewhere.
+        Below ``speed_scale`` (sticking) no friction is removed: the raw
+        force direction lies within atan(mu) of the normal.
     compensate_spring : bool
         Apply the spring compression to the ball centres (switch off only to
         see its effect: about 11 mm at 4 N).
@@ -406,6 +415,9 @@ def contact_geometry(
         tool axis.
     max_gap : float, optional
         Time step [s] that splits the path for differentiation.
+    max_turn_rate : float
+        Angular rate [rad/s] of the tool axis above which ``"auto"`` does not
+        trust the tool axis.
 
     Returns
     -------
@@ -496,30 +508,47 @@ def contact_geometry(
                             max_gap=max_gap)
     speed = np.linalg.norm(velocity, axis=1)
     corrected = force_base
+    s = np.nan_to_num(speed)
+    sliding = s >= speed_scale
     if remove_friction:
-        u = np.nan_to_num(_normalize(velocity, _TINY_SPEED))
+        # friction acts along the sliding direction (the smoothed velocity).
+        # When sticking (below speed_scale) that direction is unknown (the
+        # velocity is mostly the compression noise along the normal: 1 N of
+        # force noise is 2.9 mm of travel) and the raw force, inside the
+        # friction cone (atan(mu) of the normal), is kept: removing a force
+        # component along a noise direction gave normals 20-70° off.
+        u = np.nan_to_num(_normalize(velocity, _TINY_SPEED)) * sliding[:, None]
         corrected = force_base - _rowdot(force_base, u)[:, None] * u
     normals_force = _normalize(corrected, _TINY_FORCE)
     angle = np.arccos(np.clip(_rowdot(normals_tool, normals_force), -1.0, 1.0))
+    # the tool axis is no normal while the controller is still turning it
+    # (reorientation after touch-down): its angular rate
+    turn = np.linalg.norm(tip_velocity(t, np.where(allowed[:, None], normals_tool, np.nan),
+                                       cutoff=velocity_cutoff, valid=allowed,
+                                       max_gap=max_gap), axis=1)
+    turning = np.nan_to_num(turn) > max_turn_rate
 
     f_pos = np.nan_to_num(np.maximum(normal_force, 0.0))
     w_force = f_pos**2 / (f_pos**2 + force_scale**2)
-    s = np.nan_to_num(speed)
-    w_speed = s**2 / (s**2 + speed_scale**2)
     force_ok = np.isfinite(normals_force).all(axis=1)
     if estimator == "tool":
         use_force = np.zeros(n, bool)
     elif estimator == "force":
         use_force = force_ok.copy()
     else:
+        # the force direction where it is plausible (within max_disagreement
+        # of the tool axis), and also where the tool axis is still turning
+        # (there the tool lags the surface by up to the reorientation angle)
         use_force = force_ok & (np.nan_to_num(angle, nan=np.inf) <= max_disagreement)
         if remove_friction:
-            use_force &= s >= speed_scale
+            use_force &= sliding
+        use_force |= force_ok & turning
     normals = np.where(use_force[:, None], normals_force, normals_tool)
     if estimator == "force":
         normals = normals_force
     points = centers - tool.tip_radius * normals
 
+    w_speed = s**2 / (s**2 + speed_scale**2)
     weights = w_force * np.where(use_force & remove_friction, w_speed, 1.0)
     allowed &= np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
     weights = np.where(allowed, weights, 0.0)
@@ -544,6 +573,7 @@ def _mask(mask: ArrayLike, n: int) -> NDArray[np.bool_]:
 __all__ = [
     "DEFAULT_FORCE_SCALE",
     "DEFAULT_MAX_DISAGREEMENT",
+    "DEFAULT_MAX_TURN_RATE",
     "DEFAULT_SPEED_SCALE",
     "DEFAULT_VELOCITY_CUTOFF_HZ",
     "ESTIMATORS",

@@ -296,8 +296,17 @@ def fit_surface(
     return best
 
 
-def _largest_component(points: NDArray[np.float64], radius: float) -> NDArray[np.intp]:
-    """Indices of the largest connected component of the radius graph."""
+def _largest_component(
+    points: NDArray[np.float64], radius: float, min_size: int | None = None
+) -> NDArray[np.intp]:
+    """Indices of the largest connected component of the radius graph.
+
+    With ``min_size``: of every component with at least that many points (the
+    largest always). Probing paths are lines: the default radius (from the
+    point spacing along the path) cuts a raster into its lines, each of which
+    is a patch of the same surface worth keeping, while stray clusters of a
+    few points that happen to lie on the model stay out.
+    """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
     from scipy.spatial import cKDTree
@@ -310,7 +319,11 @@ def _largest_component(points: NDArray[np.float64], radius: float) -> NDArray[np
     )
     _, labels = connected_components(graph, directed=False)
     counts = np.bincount(labels)
-    return np.flatnonzero(labels == int(np.argmax(counts)))
+    if min_size is None:
+        return np.flatnonzero(labels == int(np.argmax(counts)))
+    big = counts >= max(int(min_size), 1)
+    big[int(np.argmax(counts))] = True
+    return np.flatnonzero(big[labels])
 
 
 def _auto_radius(points: NDArray[np.float64]) -> float:
@@ -416,7 +429,11 @@ def extract_surfaces(
             raise ValueError(
                 f"connectivity_radius: expected a value > 0 [m], got {radius!r}"
             )
-        part = inl[_largest_component(xr[inl], radius)]
+        # with the automatic radius (from the spacing along the path) keep every
+        # component of at least min_inliers: a raster's lines are patches of
+        # one surface; an explicit radius keeps the largest component only
+        part = inl[_largest_component(
+            xr[inl], radius, min_inliers if connectivity_radius is None else None)]
         if part.size < min_inliers:
             break
         mask = np.zeros(remaining.size, dtype=bool)

@@ -342,3 +342,60 @@ def test_savgol_window_tracks_the_cutoff():
     assert savgol_window(1000.0, 200.0) <= 5
     with pytest.raises(ValueError, match="cutoff: expected a finite frequency > 0"):
         tip_velocity([0.0, 1.0], [[0, 0, 0], [1, 0, 0]], cutoff=0.0)
+
+
+# reorientation and sticking (the roundtrip benchmark's transients) ------------
+
+
+def reorientation(robot, *, n=1400, tilt0_deg=30.0, rate_deg=6.0, force=4.0, mu=0.2):
+    """Ball held still on a plane while the controller turns the tool towards the normal.
+
+    The ball does not slide, so the (static) friction force can point anywhere in
+    its cone; here it is mu * N along a fixed tangent direction. The tool axis
+    starts ``tilt0_deg`` off the normal and turns at ``rate_deg``/s.
+    """
+    normal = unit([-0.2, -1.0, 0.1])
+    tang = unit(np.cross(normal, [1.0, 0.0, 0.0]))
+    t = np.arange(n) * DT
+    tilt = np.radians(np.maximum(tilt0_deg - rate_deg * t, 0.0))
+    axes = -(np.cos(tilt)[:, None] * normal + np.sin(tilt)[:, None] * tang)
+    f_normal = force / math.hypot(1.0, mu)
+    f_base = np.tile(f_normal * (normal + mu * tang), (n, 1))
+    centers = np.tile([0.85, 0.31, 1.585], (n, 1))
+    q, wrench, _ = session(robot, centers, axes, f_base)
+    return t, q, wrench, normal, tilt, mu
+
+
+def test_auto_uses_the_force_direction_while_the_tool_turns(robot):
+    # during the thesis' reorientation the tool axis lags the surface by up to the
+    # reorientation angle (45° on the thesis plane); the raw force direction stays
+    # within the friction cone, atan(mu) of the normal (independent bound)
+    t, q, w, normal, tilt, mu = reorientation(robot)
+    geo = contact_geometry(robot, t, q, w)
+    turning = np.degrees(tilt) > 1.0  # the turn goes on until the tilt reaches 0
+    inner = turning & (t > 0.6) & (t < t[turning][-1] - 0.6)  # away from the filter edges
+    assert inner.sum() > 100
+    assert geo.use_force[inner].all()
+    err = angle(geo.normals_base[inner], normal)
+    assert err.max() <= math.degrees(math.atan(mu)) + 1e-6
+    assert_allclose(err, math.degrees(math.atan(mu)), atol=1e-6)  # no removal when still
+    # the tool axis there is off by the remaining tilt
+    assert_allclose(angle(geo.normals_tool[inner], normal), np.degrees(tilt[inner]), atol=1e-6)
+    # once the tool is still (and the contact sticks), auto keeps the tool axis
+    settled = (t > t[turning][-1] + 1.0)
+    assert settled.sum() > 50
+    assert not geo.use_force[settled].any()
+    assert_allclose(geo.normals_base[settled], np.broadcast_to(normal, (int(settled.sum()), 3)), atol=1e-9)
+
+
+def test_sticking_contact_keeps_the_raw_force_direction(robot):
+    # with the ball still, the velocity is noise: removing "friction" along it took
+    # the normal force itself away (20-70° errors on the simulated plane); the raw
+    # force direction stays inside the friction cone
+    t, q, w, normal, _, mu = reorientation(robot, tilt0_deg=0.0)
+    rng = np.random.default_rng(0)
+    geo = contact_geometry(robot, t, q, w + np.column_stack(
+        [np.zeros((len(t), 2)), rng.normal(0, 0.02, len(t)), np.zeros((len(t), 3))]),
+        estimator="force")
+    err = angle(geo.normals_force, normal)
+    assert np.nanmax(err) < math.degrees(math.atan(mu)) + 0.5
