@@ -159,6 +159,7 @@ def test_every_output_reads_back_with_rosbags(outputs):
                 [m.position for _, m in got["/joint_reference"]], log.q_ref
             )
         assert len(got["/tf"]) == int(np.all(np.isfinite(log.q), axis=1).sum())
+        assert len(got["/tf_static"]) == 1  # the constant transforms, latched
         for topic, (t, w, frame) in extra.items():
             np.testing.assert_allclose(
                 (np.array([ts for ts, _ in got[topic]]) - origin) / 1e9, t, atol=1e-9
@@ -175,6 +176,7 @@ def test_session_files_pass_mcapcheck(mcapcheck, outputs):
         "/wrench_raw",
         "/joint_reference",
         "/tf",
+        "/tf_static",
         "/wrench_contact",
     ):
         assert topic in report

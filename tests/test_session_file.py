@@ -211,11 +211,16 @@ def test_rosbags_reads_the_same_values(written, robot):
             "/wrench_raw": "geometry_msgs/msg/WrenchStamped",
             "/joint_reference": "sensor_msgs/msg/JointState",
             "/tf": "tf2_msgs/msg/TFMessage",
+            "/tf_static": "tf2_msgs/msg/TFMessage",
             "/wrench_contact": "geometry_msgs/msg/WrenchStamped",
         }
         for conn in reader.connections:  # QoS readable by rosbag2 tools
             [qos] = conn.ext.offered_qos_profiles
-            assert qos.reliability.name == "RELIABLE" and qos.depth == 100
+            assert qos.reliability.name == "RELIABLE"
+            if conn.topic == "/tf_static":  # latched, as tf2's static broadcaster
+                assert qos.durability.name == "TRANSIENT_LOCAL" and qos.depth == 1
+            else:
+                assert qos.durability.name == "VOLATILE" and qos.depth == 100
         for conn, timestamp, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             got.setdefault(conn.topic, []).append((timestamp, msg))
@@ -259,26 +264,41 @@ def test_rosbags_reads_the_same_values(written, robot):
         tuple((t.header.frame_id, t.child_frame_id) for t in m.transforms)
         for _, m in tf
     }
-    assert chains == {(("base", "flange"), ("flange", "sensor"), ("sensor", "tcp"))}
+    assert chains == {(("base", "flange"),)}
     fk = forward_kinematics(robot, log.q[ok])
-    for (_, m), f2b in zip(tf[::17], fk[::17], strict=False):
-        tr = m.transforms[0].transform
+    stamps_ok = stamps[ok]
+    for k in range(0, len(tf), 17):
+        ts, m = tf[k]
+        [tr] = m.transforms
+        assert ts == stamps_ok[k]
+        assert tr.header.stamp.sec * 10**9 + tr.header.stamp.nanosec == ts
+        t = tr.transform
         assert_allclose(
-            [tr.translation.x, tr.translation.y, tr.translation.z],
-            f2b[:3, 3],
+            [t.translation.x, t.translation.y, t.translation.z],
+            fk[k, :3, 3],
             atol=1e-12,
         )
-        r = tr.rotation
-        assert_allclose(_matrix(r.x, r.y, r.z, r.w), f2b[:3, :3], atol=1e-12)
-        s = m.transforms[1].transform.rotation  # S: flange rotated +45 deg about z6
-        assert_allclose(
-            _matrix(s.x, s.y, s.z, s.w),
-            robot.sensor.sensor2flange()[:3, :3],
-            atol=1e-12,
-        )
-        assert m.transforms[2].transform.translation.z == pytest.approx(
-            robot.tool.free_length
-        )
+        r = t.rotation
+        assert_allclose(_matrix(r.x, r.y, r.z, r.w), fk[k, :3, :3], atol=1e-12)
+    # /tf_static: the two constant transforms once, at the first stamp
+    [(ts, static)] = got["/tf_static"]
+    assert ts == stamps[0] and ts <= min(t for t, _ in got["/wrench_contact"])
+    assert [(t.header.frame_id, t.child_frame_id) for t in static.transforms] == [
+        ("flange", "sensor"),
+        ("sensor", "tcp"),
+    ]
+    s = static.transforms[0].transform.rotation  # S: flange rotated +45 deg about z6
+    assert_allclose(
+        _matrix(s.x, s.y, s.z, s.w), robot.sensor.sensor2flange()[:3, :3], atol=1e-12
+    )
+    tcp = static.transforms[1].transform
+    assert tcp.translation.z == pytest.approx(robot.tool.free_length)
+    assert (tcp.rotation.x, tcp.rotation.y, tcp.rotation.z, tcp.rotation.w) == (
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    )
 
 
 def _matrix(x, y, z, w):
@@ -569,6 +589,7 @@ def test_docs_describe_every_topic_and_metadata_record():
     for word in (
         *JOINT_TOPICS,
         "/tf",
+        "/tf_static",
         "/wrench_contact",
         "invalid_ranges",
         "time_origin_ns",
@@ -577,3 +598,61 @@ def test_docs_describe_every_topic_and_metadata_record():
         "rosbags",
     ):
         assert word in doc, word
+
+
+def test_reads_sessions_with_the_constant_transforms_on_tf(tmp_path, robot, rng):
+    # files written before /tf_static existed repeat all three edges in every /tf
+    import surfid.session_file as sf
+    from surfid._mcap import Topic, _tf_layout, pose7
+
+    log = make_log(rng, n=50)
+    union = 10**18 + np.round(log.t * 1e9).astype(np.int64)
+    rows = np.arange(log.n)
+    topics = [
+        tp
+        for tp in sf._topics(log, robot, rows, union, {}, {})
+        if tp.name not in ("/tf", "/tf_static")
+    ]
+    ok = np.all(np.isfinite(log.q), axis=1)
+    edges = [
+        ("base", "flange", np.zeros(7)),
+        ("flange", "sensor", pose7(robot.sensor.sensor2flange()[None])[0]),
+        ("sensor", "tcp", np.array([0, 0, robot.tool.free_length, 0, 0, 0, 1.0])),
+    ]
+    poses = pose7(forward_kinematics(robot, log.q[ok]))
+    topics.append(
+        Topic(
+            "/tf",
+            "tf2_msgs/msg/TFMessage",
+            _tf_layout(edges),
+            rows[ok],
+            {"tf0_pose": poses},
+            stamps=("tf0", "tf1", "tf2"),
+        )
+    )
+    meta = sf._metadata(log, robot, None, 10**18, "meta time_origin_ns", {})
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        sf._write_mcap(
+            f,
+            topics,
+            union,
+            meta,
+            "zstd",
+            library=sf.LIBRARY,
+            schemas=sf.SCHEMAS,
+            chunk_bytes=4096,
+            zstd_level=1,
+        )
+    back, meta_back = read_session(path)
+    assert meta_back.fast_path
+    assert_same_log(back, log)
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([path]) as reader:
+        tf = [
+            reader.deserialize(raw, c.msgtype)
+            for c, _, raw in reader.messages()
+            if c.topic == "/tf"
+        ]
+    assert len(tf) == ok.sum() and all(len(m.transforms) == 3 for m in tf)

@@ -1,0 +1,881 @@
+"""Record-level MCAP machinery of the session file (private).
+
+Writing: CDR message layouts (template bytes plus field offsets), MCAP record
+serialisation and the vectorised chunk writer (:func:`write_mcap`). Reading:
+the vectorised per-chunk gather of fixed-layout messages and the per-message
+``mcap_ros2`` fallback (:class:`ChunkReader`). :mod:`surfid.session_file`
+owns the format itself (topics, metadata, time base); see
+``docs/session-file.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import threading
+import zlib
+from collections import deque
+from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+MAGIC = b"\x89MCAP0\r\n"
+JOINT_STATE = "sensor_msgs/msg/JointState"
+WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
+TF_MESSAGE = "tf2_msgs/msg/TFMessage"
+WORKERS = max(1, min(4, os.cpu_count() or 1))  #: compression / decompression threads
+
+# rosbag2's offered_qos_profiles, with the enums as integers (the form every rosbag2
+# release reads): history 1 = keep last, reliability 1 = reliable, durability
+# 2 = volatile (1 = transient local), liveliness 1 = automatic; 0 s = default.
+_QOS = (
+    "- history: 1\n  depth: {depth}\n  reliability: 1\n"
+    "  durability: {durability}\n  deadline:\n    sec: 0\n    nsec: 0\n"
+    "  lifespan:\n    sec: 0\n    nsec: 0\n  liveliness: 1\n"
+    "  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n"
+    "  avoid_ros_namespace_conventions: false"
+)
+
+
+# ---------------------------------------------------------------------------
+# CDR layouts: template bytes plus offsets of the variable fields
+
+
+class _Layout:
+    """Byte layout of one little-endian CDR message of fixed size.
+
+    ``buf`` is a template message (encapsulation header included);
+    ``fields`` maps a field name to ``(offset, numpy format)``; ``const`` is the
+    byte range (after the first stamp) that must equal the template in every
+    message of the topic (frame ids, joint names, sequence lengths).
+    """
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b"\x00\x01\x00\x00")
+        self.fields: dict[str, tuple[int, Any]] = {}
+        self.const = (12, 12)
+
+    def _align(self, n: int) -> None:
+        self.buf += bytes((-(len(self.buf) - 4)) % n)
+
+    def stamp(self, name: str) -> None:
+        self._align(4)
+        self.fields[name + "_sec"] = (len(self.buf), "<i4")
+        self.fields[name + "_nsec"] = (len(self.buf) + 4, "<u4")
+        self.buf += bytes(8)
+
+    def string(self, s: str) -> None:
+        b = s.encode()
+        self._align(4)
+        self.buf += struct.pack("<I", len(b) + 1) + b + b"\0"
+
+    def uint32(self, value: int, name: str | None = None) -> None:
+        self._align(4)
+        if name:
+            self.fields[name] = (len(self.buf), "<u4")
+        self.buf += struct.pack("<I", value)
+
+    def doubles(self, name: str, values: ArrayLike) -> None:
+        v = np.asarray(values, dtype="<f8").reshape(-1)
+        if v.size == 0:
+            return
+        self._align(8)
+        self.fields[name] = (len(self.buf), ("<f8", (v.size,)))
+        self.buf += v.tobytes()
+
+    def end_const(self) -> None:
+        self.const = (12, len(self.buf))
+
+    @property
+    def size(self) -> int:
+        return len(self.buf)
+
+
+def _joint_state_layout(
+    names: tuple[str, ...], frame_id: str, n_pos: int, n_vel: int, n_eff: int
+) -> _Layout:
+    lay = _Layout()
+    lay.stamp("stamp")
+    lay.string(frame_id)
+    lay.uint32(len(names))
+    for name in names:
+        lay.string(name)
+    lay.uint32(n_pos, "n_position")
+    lay.end_const()
+    lay.doubles("position", np.zeros(n_pos))
+    lay.uint32(n_vel, "n_velocity")
+    lay.doubles("velocity", np.zeros(n_vel))
+    lay.uint32(n_eff, "n_effort")
+    lay.doubles("effort", np.zeros(n_eff))
+    return lay
+
+
+def _wrench_layout(frame_id: str) -> _Layout:
+    lay = _Layout()
+    lay.stamp("stamp")
+    lay.string(frame_id)
+    lay.end_const()
+    lay.doubles("wrench", np.zeros(6))
+    return lay
+
+
+def _tf_layout(edges: list[tuple[str, str, NDArray[np.float64]]]) -> _Layout:
+    """TFMessage with one TransformStamped per ``(parent, child, pose (7,))``."""
+    lay = _Layout()
+    lay.uint32(len(edges))
+    for j, (parent, child, pose) in enumerate(edges):
+        lay.stamp(f"tf{j}")
+        lay.string(parent)
+        lay.string(child)
+        lay.doubles(f"tf{j}_pose", pose)
+    return lay
+
+
+class _Cursor:
+    """Minimal little-endian CDR reader, used to learn a message's layout."""
+
+    def __init__(self, data: bytes) -> None:
+        if len(data) < 4 or data[1] != 1:
+            raise ValueError("not little-endian CDR")
+        self.data = data
+        self.pos = 4
+
+    def _align(self, n: int) -> None:
+        self.pos += (-(self.pos - 4)) % n
+
+    def uint32(self) -> int:
+        self._align(4)
+        (v,) = struct.unpack_from("<I", self.data, self.pos)
+        self.pos += 4
+        return v
+
+    def string(self) -> str:
+        n = self.uint32()
+        if n == 0 or self.pos + n > len(self.data):
+            raise ValueError("bad CDR string")
+        s = self.data[self.pos : self.pos + n - 1].decode()
+        self.pos += n
+        return s
+
+    def skip_doubles(self, n: int) -> None:
+        if n:
+            self._align(8)
+            self.pos += 8 * n
+
+
+def _learn_joint_state(data: bytes) -> tuple[_Layout, tuple[str, ...]]:
+    cur = _Cursor(data)
+    cur.pos = 12
+    frame_id = cur.string()
+    names = tuple(cur.string() for _ in range(cur.uint32()))
+    counts = []
+    for _ in range(3):
+        k = cur.uint32()
+        cur.skip_doubles(k)
+        counts.append(k)
+    return _joint_state_layout(names, frame_id, *counts), names
+
+
+def _learn_wrench(data: bytes) -> tuple[_Layout, str]:
+    cur = _Cursor(data)
+    cur.pos = 12
+    frame_id = cur.string()
+    return _wrench_layout(frame_id), frame_id
+
+
+# ---------------------------------------------------------------------------
+# MCAP record serialisation
+
+_REC_HEAD = (
+    31  # message record: opcode, length, channel, sequence, log and publish time
+)
+
+
+def _record(op: int, body: bytes) -> bytes:
+    return struct.pack("<BQ", op, len(body)) + body
+
+
+def _str(s: str) -> bytes:
+    b = s.encode()
+    return struct.pack("<I", len(b)) + b
+
+
+def _map_str(d: Mapping[str, str]) -> bytes:
+    body = b"".join(_str(str(k)) + _str(str(v)) for k, v in d.items())
+    return struct.pack("<I", len(body)) + body
+
+
+def _map_u16_u64(d: Mapping[int, int]) -> bytes:
+    body = b"".join(struct.pack("<HQ", k, v) for k, v in d.items())
+    return struct.pack("<I", len(body)) + body
+
+
+class _Sink:
+    """File writer that tracks the position and the CRC of what it wrote."""
+
+    def __init__(self, f) -> None:
+        self.f = f
+        self.pos = 0
+        self.crc = 0
+
+    def write(self, b: bytes | memoryview) -> None:
+        self.f.write(b)
+        self.pos += len(b)
+        self.crc = zlib.crc32(b, self.crc)
+
+
+@dataclass
+class Topic:
+    """One channel to write: its messages' layout, rows and per-message values.
+
+    ``values`` maps a layout field to an (m, k) float64 array, or to a callable
+    ``(start, stop) -> (stop - start, k) array`` evaluated chunk by chunk (the
+    /tf poses: forward kinematics runs while earlier chunks are compressed).
+    Fields not in ``values`` keep the template bytes (constant messages).
+    """
+
+    name: str
+    schema: str
+    layout: _Layout
+    rows: NDArray[np.int64]  # rows of the union time base holding a message
+    values: dict[str, Any]  # layout field -> (m, k) values or callable
+    stamps: tuple[str, ...] = ("stamp",)
+    durability: int = 2  # volatile
+    depth: int = 100
+    channel_id: int = 0
+
+
+# Shepperd's cases (largest of trace, m00, m11, m22): the component computed as s / 4,
+# then (component, (m[a] +- m[b]) / s) for the other three
+_SHEPPERD = (
+    (3, ((0, (2, 1), (1, 2), -1), (1, (0, 2), (2, 0), -1), (2, (1, 0), (0, 1), -1))),
+    (0, ((1, (0, 1), (1, 0), 1), (2, (0, 2), (2, 0), 1), (3, (2, 1), (1, 2), -1))),
+    (1, ((0, (0, 1), (1, 0), 1), (2, (1, 2), (2, 1), 1), (3, (0, 2), (2, 0), -1))),
+    (2, ((0, (0, 2), (2, 0), 1), (1, (1, 2), (2, 1), 1), (3, (1, 0), (0, 1), -1))),
+)
+
+
+def quaternion_from_matrix(
+    r: NDArray[np.float64], out: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
+    """Unit quaternions [x, y, z, w], shape (n, 4), w >= 0, from rotations (n, 3, 3).
+
+    Shepperd's method: per sample, the formula built on the largest of
+    (trace, m00, m11, m22) is used, so it never divides by a small number.
+    Each formula is evaluated only for the samples that use it (a trajectory
+    usually needs one), written into ``out`` if given.
+    """
+    n = r.shape[0]
+    q = np.empty((n, 4)) if out is None else out
+    m00, m11, m22 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
+    diag = np.empty((4, n))
+    np.add(m00, m11, out=diag[0])
+    diag[0] += m22
+    np.subtract(m00, m11, out=diag[1])
+    diag[1] -= m22
+    np.subtract(m11, m00, out=diag[2])
+    diag[2] -= m22
+    np.subtract(m22, m00, out=diag[3])
+    diag[3] -= m11
+    k = np.argmax(diag, axis=0)
+    for j, (big, others) in enumerate(_SHEPPERD):
+        if n and np.all(k == j):
+            idx: slice | NDArray[np.int64] = slice(None)
+        elif (idx := np.flatnonzero(k == j)).size == 0:
+            continue
+        s = 2.0 * np.sqrt(np.maximum(diag[j][idx] + 1.0, 1e-300))
+        inv = 1.0 / s
+        q[idx, big] = 0.25 * s
+        for c, a, b, sign in others:  # (m[a] +- m[b]) / s
+            u, w = r[:, a[0], a[1]][idx], r[:, b[0], b[1]][idx]
+            q[idx, c] = ((u + w) if sign > 0 else (u - w)) * inv
+    norm = np.sqrt(np.einsum("ij,ij->i", q, q))
+    q /= norm[:, None]
+    neg = q[:, 3] < 0
+    if neg.any():
+        q[neg] *= -1.0
+    return q
+
+
+def pose7(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """[x, y, z, qx, qy, qz, qw] from transforms (n, 4, 4)."""
+    out = np.empty((t.shape[0], 7))
+    out[:, :3] = t[:, :3, 3]
+    quaternion_from_matrix(t[:, :3, :3], out=out[:, 3:])
+    return out
+
+
+class _Frame:
+    """Every topic's record template and the offsets of its variable fields."""
+
+    def __init__(self, topics: list[Topic]) -> None:
+        self.sizes = [_REC_HEAD + tp.layout.size for tp in topics]
+        self.row = int(sum(self.sizes))
+        self.templates = [
+            np.frombuffer(
+                struct.pack("<BQHIQQ", 5, size - 9, tp.channel_id, 0, 0, 0)
+                + bytes(tp.layout.buf),
+                np.uint8,
+            )
+            for tp, size in zip(topics, self.sizes, strict=True)
+        ]
+        self.stamp_offsets = [
+            [_REC_HEAD + tp.layout.fields[st + "_sec"][0] for st in tp.stamps]
+            for tp in topics
+        ]
+        self.value_offsets = [
+            {name: _REC_HEAD + tp.layout.fields[name][0] for name in tp.values}
+            for tp in topics
+        ]
+
+
+def write_mcap(
+    f,
+    topics: list[Topic],
+    union: NDArray[np.int64],
+    meta_records: list[tuple[str, dict[str, str]]],
+    compression: str,
+    *,
+    library: str,
+    schemas: Mapping[str, str],
+    chunk_bytes: int,
+    zstd_level: int,
+    crc: bool = True,
+) -> None:
+    """Write a whole MCAP file (profile ros2) to the binary file ``f``.
+
+    Messages are written in union-row order, within a row in ``topics`` order.
+    Each chunk is built on this thread, topic by topic into a frame that fits
+    in cache, while earlier chunks are compressed on worker threads and
+    written in order by one more thread (numpy copies, zstd, crc32 and file
+    writes release the GIL).
+    """
+    import lz4.frame
+    import zstandard
+
+    schema_ids: dict[str, int] = {}
+    for tp in topics:
+        schema_ids.setdefault(tp.schema, len(schema_ids) + 1)
+    for cid, tp in enumerate(topics, start=1):
+        tp.channel_id = cid
+    schema_recs = [
+        _record(
+            3,
+            struct.pack("<H", sid) + _str(name) + _str("ros2msg") + _str(schemas[name]),
+        )
+        for name, sid in schema_ids.items()
+    ]
+    channel_recs = [
+        _record(
+            4,
+            struct.pack("<HH", tp.channel_id, schema_ids[tp.schema])
+            + _str(tp.name)
+            + _str("cdr")
+            + _map_str(
+                {
+                    "offered_qos_profiles": _QOS.format(
+                        depth=tp.depth, durability=tp.durability
+                    )
+                }
+            ),
+        )
+        for tp in topics
+    ]
+    out = _Sink(f)
+    out.write(MAGIC)
+    out.write(_record(1, _str("ros2") + _str(library)))
+    for rec in schema_recs + channel_recs:
+        out.write(rec)
+
+    fr = _Frame(topics)
+    n_topics = len(topics)
+    union = np.ascontiguousarray(union, dtype="<i8")
+    # header stamp (int32 sec, uint32 nanosec) of every union row as one 8-byte word
+    stamp8 = (union // 10**9).astype("<u8") | ((union % 10**9).astype("<u8") << 32)
+    n_rows = union.shape[0]
+    step = max(16, chunk_bytes // max(fr.row, 1))
+    counts = [0] * n_topics
+    values = [
+        {
+            name: v if callable(v) else np.ascontiguousarray(v, dtype="<f8")
+            for name, v in tp.values.items()
+        }
+        for tp in topics
+    ]
+
+    def fill(rec: NDArray[np.uint8], k: int, ka: int, kb: int, urows, heads) -> None:
+        """Write the variable fields of topic k's messages ka..kb into ``rec``.
+
+        ``rec`` is an (m, record size) byte view; ``urows`` are their union rows
+        (a slice or an index array); ``heads`` caches record heads by ``ka`` for
+        topics on the same rows.
+        """
+        m = kb - ka
+        head = heads.get(ka)
+        if head is None:
+            head = np.empty((m, 5), "<u4")  # sequence, log time, publish time
+            head[:, 0] = np.arange(ka, kb, dtype=np.uint32)
+            lt = union[urows].view("<u4").reshape(m, 2)
+            head[:, 1:3] = lt
+            head[:, 3:5] = lt
+            head = heads[ka] = head.view(np.uint8)
+        rec[:, 11:31] = head
+        st = stamp8[urows].view(np.uint8).reshape(m, 8)
+        for off in fr.stamp_offsets[k]:
+            rec[:, off : off + 8] = st
+        for name, v in values[k].items():
+            vals = v(ka, kb) if callable(v) else v[ka:kb]
+            vals = np.ascontiguousarray(vals, dtype="<f8")
+            nb = vals.shape[1] * 8 if vals.ndim == 2 else 8
+            off = fr.value_offsets[k][name]
+            rec[:, off : off + nb] = vals.view(np.uint8).reshape(m, nb)
+
+    rows_cache: dict[tuple[int, ...], tuple[NDArray[np.uint8], list[int], int]] = {}
+
+    def row_template(ks: tuple[int, ...]):
+        """Template of one union row holding topics ``ks``, their offsets, its size."""
+        if ks not in rows_cache:
+            starts = np.concatenate([[0], np.cumsum([fr.sizes[k] for k in ks])])
+            tpl = np.concatenate([fr.templates[k] for k in ks])
+            rows_cache[ks] = tpl, [int(x) for x in starts[:-1]], int(starts[-1])
+        return rows_cache[ks]
+
+    # frames are reused: a chunk's frame is free again once the chunk is written,
+    # and at most 2 * WORKERS + 2 chunks are in flight (see the loop below)
+    n_frames = 2 * WORKERS + 3
+    frames: dict[tuple[tuple[int, ...], int], NDArray[np.uint8]] = {}
+    bounds = [
+        np.searchsorted(tp.rows, np.arange(0, n_rows + step, step).clip(0, n_rows))
+        for tp in topics
+    ]
+
+    def build(i: int, a: int, b: int):
+        """Records of union rows [a, b) (chunk i) and their message index entries."""
+        m = b - a
+        spans = [(int(bd[i]), int(bd[i + 1])) for bd in bounds]
+        index = []
+        if all(kb - ka in (0, m) for ka, kb in spans):
+            # each topic on every row or on none: one (m, row) frame, topics side
+            # by side
+            ks = tuple(k for k, (ka, kb) in enumerate(spans) if kb > ka)
+            tpl, starts, row = row_template(ks)
+            frame = frames.get((ks, i % n_frames))
+            if frame is None or frame.shape[0] < m:
+                frame = np.empty((step, row), np.uint8)
+                frame[:] = tpl
+                frames[(ks, i % n_frames)] = frame
+            frame = frame[:m]  # the template bytes stay: only the fields change
+            base = np.arange(m, dtype="<u8") * row
+            heads: dict[int, NDArray[np.uint8]] = {}
+            for k, s in zip(ks, starts, strict=True):
+                ka, kb = spans[k]
+                fill(frame[:, s : s + fr.sizes[k]], k, ka, kb, slice(a, b), heads)
+                counts[k] += m
+                entries = np.empty((m, 2), "<u8")
+                entries[:, 0] = union[a:b]
+                entries[:, 1] = base + s
+                index.append((topics[k].channel_id, entries.tobytes()))
+            return frame.reshape(-1), int(union[a]), int(union[b - 1]), index
+        # some topics on some rows only: each topic's records on their own, then
+        # scattered into place in (row, topic) order
+        present = np.zeros((m, n_topics), bool)
+        recs = []
+        for k, (ka, kb) in enumerate(spans):
+            if kb == ka:
+                recs.append(None)
+                continue
+            rows = topics[k].rows[ka:kb]
+            present[rows - a, k] = True
+            rec = np.empty((kb - ka, fr.sizes[k]), np.uint8)
+            rec[:] = fr.templates[k]
+            fill(rec, k, ka, kb, rows, {})
+            recs.append(rec)
+            counts[k] += kb - ka
+        lens = present * np.asarray(fr.sizes, np.int64)
+        flat = np.cumsum(lens.reshape(-1)) - lens.reshape(-1)
+        start = flat.reshape(m, n_topics)  # byte offset of every (row, topic)
+        data = np.empty(int(lens.sum()), np.uint8)
+        for k, rec in enumerate(recs):
+            if rec is None:
+                continue
+            rows = np.flatnonzero(present[:, k])
+            dest = start[rows, k]
+            data[dest[:, None] + np.arange(fr.sizes[k])] = rec
+            entries = np.empty((rows.size, 2), "<u8")
+            entries[:, 0] = union[a + rows]
+            entries[:, 1] = dest
+            index.append((topics[k].channel_id, entries.tobytes()))
+        return data, int(union[a]), int(union[b - 1]), index
+
+    def pack(data: NDArray[np.uint8]) -> tuple[bytes | NDArray[np.uint8], int]:
+        """Compressed records and the CRC of the uncompressed ones (worker thread)."""
+        c = zlib.crc32(data) if crc else 0
+        if compression == "zstd":
+            if not hasattr(local, "zstd"):
+                local.zstd = zstandard.ZstdCompressor(level=zstd_level)
+            return local.zstd.compress(data), c
+        if compression == "lz4":
+            return lz4.frame.compress(data), c
+        return data, c
+
+    local = threading.local()  # one compressor per worker thread
+    chunk_indexes: list[bytes] = []
+
+    def emit(data, t0: int, t1: int, index, packed, chunk_crc: int) -> None:
+        chunk_start = out.pos
+        body = (
+            struct.pack("<QQQI", t0, t1, data.nbytes, chunk_crc)
+            + _str(compression)
+            + struct.pack("<Q", len(packed))
+        )
+        out.write(struct.pack("<BQ", 6, len(body) + len(packed)) + body)
+        out.write(packed)
+        chunk_len = out.pos - chunk_start
+        index_offsets: dict[int, int] = {}
+        for cid, eb in index:
+            index_offsets[cid] = out.pos
+            out.write(_record(7, struct.pack("<HI", cid, len(eb)) + eb))
+        chunk_indexes.append(
+            _record(
+                8,
+                struct.pack("<QQQQ", t0, t1, chunk_start, chunk_len)
+                + _map_u16_u64(index_offsets)
+                + struct.pack("<Q", out.pos - chunk_start - chunk_len)
+                + _str(compression)
+                + struct.pack("<QQ", len(packed), data.nbytes),
+            )
+        )
+
+    def emit_when_packed(built, fut) -> None:
+        emit(*built, *fut.result())
+
+    with (
+        ThreadPoolExecutor(max_workers=WORKERS) as pool,
+        ThreadPoolExecutor(max_workers=1) as writer,
+    ):
+        pending: deque = deque()
+        for i, a in enumerate(range(0, n_rows, step)):
+            built = build(i, a, min(a + step, n_rows))
+            fut = pool.submit(pack, built[0])
+            pending.append(writer.submit(emit_when_packed, built, fut))
+            while len(pending) > 2 * WORKERS + 1:
+                pending.popleft().result()
+        while pending:
+            pending.popleft().result()
+
+    meta_indexes = []
+    for name, vals in meta_records:
+        rec = _record(12, _str(name) + _map_str(vals))
+        meta_indexes.append(
+            _record(13, struct.pack("<QQ", out.pos, len(rec)) + _str(name))
+        )
+        out.write(rec)
+    out.write(_record(15, struct.pack("<I", out.crc)))
+
+    total = sum(counts)
+    stats = _record(
+        11,
+        struct.pack(
+            "<QHIIIIQQ",
+            total,
+            len(schema_ids),
+            len(topics),
+            0,
+            len(meta_records),
+            len(chunk_indexes),
+            int(union[0]) if total else 0,
+            int(union[-1]) if total else 0,
+        )
+        + _map_u16_u64(
+            {tp.channel_id: c for tp, c in zip(topics, counts, strict=True)}
+        ),
+    )
+    summary_start = out.pos
+    out.crc = 0
+    groups = [
+        (3, schema_recs),
+        (4, channel_recs),
+        (11, [stats]),
+        (13, meta_indexes),
+        (8, chunk_indexes),
+    ]
+    offsets = []
+    for op, recs in groups:
+        if not recs:
+            continue
+        start = out.pos
+        for rec in recs:
+            out.write(rec)
+        offsets.append(_record(14, struct.pack("<BQQ", op, start, out.pos - start)))
+    summary_offset_start = out.pos
+    for rec in offsets:
+        out.write(rec)
+    out.write(struct.pack("<BQQQ", 2, 20, summary_start, summary_offset_start))
+    f.write(struct.pack("<I", out.crc))
+    f.write(MAGIC)
+
+
+# ---------------------------------------------------------------------------
+# Reading
+
+
+class _Mismatch(Exception):
+    """A topic's messages do not share one fixed layout: use the slow path."""
+
+
+def header_library(head: bytes) -> tuple[str, str] | None:
+    """``(profile, library)`` of an MCAP header, or None if ``head`` is not MCAP."""
+    if len(head) < 25 or head[:8] != MAGIC or head[8] != 1:
+        return None
+    try:
+        (n,) = struct.unpack_from("<I", head, 17)
+        profile = head[21 : 21 + n].decode()
+        (m,) = struct.unpack_from("<I", head, 21 + n)
+        library = head[25 + n : 25 + n + m].decode()
+    except (struct.error, UnicodeDecodeError):
+        return None
+    if len(head) < 25 + n + m:
+        return None
+    return profile, library
+
+
+
+class ChunkReader:
+    """Mixin of the session reader: gathers topics from the chunks.
+
+    The reader provides ``f`` (the open file), ``size``, ``fail(message)`` and
+    ``_pread(length, offset)``.
+    """
+
+    # -- vectorised path ------------------------------------------------------
+
+    def _load_chunk(self, ci) -> tuple[bytes, bytes]:
+        """The chunk record plus its message indexes, and the decompressed records.
+
+        Runs on worker threads (``os.pread``; decompression and CRC release the GIL).
+        """
+        import lz4.frame
+        import zstandard
+
+        start = ci.chunk_start_offset
+        length = ci.chunk_length + ci.message_index_length
+        if start < 8 or length < 49 or start + length > self.size:
+            raise self.fail(f"chunk index points outside the file (offset {start})")
+        block = self._pread(length, start)
+        if len(block) != length or block[0] != 6:
+            raise self.fail(f"expected a chunk record at offset {start}")
+        usize, crc = struct.unpack_from("<QI", block, 25)
+        (nc,) = struct.unpack_from("<I", block, 37)
+        comp = block[41 : 41 + nc].decode()
+        (clen,) = struct.unpack_from("<Q", block, 41 + nc)
+        packed = block[49 + nc : 49 + nc + clen]
+        if (
+            len(packed) != clen
+            or usize > 2**34
+            or (comp and usize > 4096 * clen + 2**20)
+        ):
+            raise self.fail(f"chunk at offset {start}: inconsistent sizes")
+        if comp == "zstd":
+            raw = zstandard.ZstdDecompressor().decompress(packed, max_output_size=usize)
+        elif comp == "lz4":
+            raw = lz4.frame.decompress(packed)
+        elif comp == "":
+            raw = packed
+        else:
+            raise self.fail(
+                f"chunk at offset {start}: unsupported compression {comp!r}"
+            )
+        if len(raw) != usize or (crc and zlib.crc32(raw) != crc):
+            raise self.fail(f"chunk at offset {start}: CRC or size mismatch (damaged)")
+        return block, raw
+
+    def _gather_fast(self, summary, chan: dict[int, str], want: dict[str, str]):
+        parts: dict[int, list[dict[str, NDArray]]] = {c: [] for c in chan}
+        layouts: dict[int, tuple[_Layout, np.dtype, bytes, Any]] = {}
+        slow: set[int] = set()
+        todo = [
+            ci
+            for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+            if any(c in chan for c in ci.message_index_offsets)
+        ]
+        with ThreadPoolExecutor(max_workers=WORKERS) as pool:
+            pending: deque = deque()
+            for ci in todo:  # load ahead on the workers, extract here in file order
+                pending.append((ci, pool.submit(self._load_chunk, ci)))
+                if len(pending) > 2 * WORKERS:
+                    ci0, fut = pending.popleft()
+                    self._chunk(ci0, *fut.result(), chan, want, parts, layouts, slow)
+            while pending:
+                ci0, fut = pending.popleft()
+                self._chunk(ci0, *fut.result(), chan, want, parts, layouts, slow)
+        out = {}
+        for cid, topic in chan.items():
+            if cid in slow:
+                continue
+            ps = parts[cid]
+            if not ps:
+                slow.add(cid)  # no message: let the slow path produce empty arrays
+                continue
+            out[topic] = {k: np.concatenate([p[k] for p in ps]) for k in ps[0]}
+            out[topic]["_layout"] = layouts[cid][3]
+        return out, slow
+
+    def _chunk(self, ci, block, raw, chan, want, parts, layouts, slow) -> None:
+        """Gather every wanted channel of one decompressed chunk (vectorised)."""
+        start = ci.chunk_start_offset
+        cids = [c for c in ci.message_index_offsets if c in chan and c not in slow]
+        for cid in cids:
+            rel = ci.message_index_offsets[cid] - start
+            if not 0 <= rel < len(block) - 15 or block[rel] != 7:
+                raise self.fail(f"chunk at offset {start}: bad message index")
+            (nb,) = struct.unpack_from("<I", block, rel + 11)
+            if nb % 16 or rel + 15 + nb > len(block):
+                raise self.fail(f"chunk at offset {start}: bad message index")
+            entries = np.frombuffer(block, "<u8", count=nb // 8, offset=rel + 15)
+            offsets = entries[1::2].astype(np.int64)
+            if offsets.size == 0:
+                continue
+            try:
+                if cid not in layouts:
+                    layouts[cid] = self._learn(raw, int(offsets[0]), want[chan[cid]])
+                parts[cid].append(self._extract(raw, offsets, cid, layouts[cid]))
+            except (_Mismatch, struct.error, ValueError, UnicodeDecodeError):
+                slow.add(cid)
+                parts[cid] = []
+
+    @staticmethod
+    def _learn(raw: bytes, off: int, kind: str):
+        (length,) = struct.unpack_from("<Q", raw, off + 1)
+        data = bytes(raw[off + _REC_HEAD : off + 9 + length])
+        if kind == JOINT_STATE:
+            lay, info = _learn_joint_state(data)
+        else:
+            lay, info = _learn_wrench(data)
+        if (
+            lay.size != len(data)
+            or bytes(lay.buf[: lay.const[1]])[12:] != data[12 : lay.const[1]]
+        ):
+            raise _Mismatch
+        size = _REC_HEAD + lay.size
+        names = ["op", "len", "chan", "enc"]
+        formats: list[Any] = ["u1", "<u8", "<u2", ("u1", (4,))]
+        offsets = [0, 1, 9, _REC_HEAD]
+        c0, c1 = lay.const
+        if c1 > c0:
+            names.append("const")
+            formats.append(("u1", (c1 - c0,)))
+            offsets.append(_REC_HEAD + c0)
+        for fname, (foff, fmt) in lay.fields.items():
+            names.append(fname)
+            formats.append(fmt)
+            offsets.append(_REC_HEAD + foff)
+        dtype = np.dtype(
+            {"names": names, "formats": formats, "offsets": offsets, "itemsize": size}
+        )
+        const = np.frombuffer(bytes(lay.buf[c0:c1]), np.uint8)
+        return lay, dtype, const, info
+
+    def _extract(self, raw: bytes, offsets: NDArray[np.int64], cid: int, learned):
+        lay, dtype, const, _ = learned
+        size = dtype.itemsize
+        m = offsets.size
+        if offsets[0] < 0 or offsets[-1] + size > len(raw):
+            raise _Mismatch
+        steps = np.diff(offsets)
+        if m == 1 or (steps[0] >= size and np.all(steps == steps[0])):
+            stride = int(steps[0]) if m > 1 else size
+            rec = np.ndarray(
+                (m,), dtype=dtype, buffer=raw, offset=int(offsets[0]), strides=(stride,)
+            )
+        else:
+            if np.any(steps < size):
+                raise _Mismatch
+            buf = np.frombuffer(raw, np.uint8)
+            rows = buf[offsets[:, None] + np.arange(size)]
+            rec = rows.view(dtype).reshape(m)
+        ok = (
+            np.all(rec["op"] == 5)
+            and np.all(rec["len"] == size - 9)
+            and np.all(rec["chan"] == cid)
+            and np.all(rec["enc"][:, :2] == (0, 1))
+        )
+        if ok and const.size:
+            ok = bool(np.all(rec["const"] == const))
+        for fname, (foff, _) in lay.fields.items():
+            if ok and fname.startswith("n_"):
+                (expect,) = struct.unpack_from("<I", lay.buf, foff)
+                ok = bool(np.all(rec[fname] == expect))
+        if not ok:
+            raise _Mismatch
+        out = {
+            "sec": rec["stamp_sec"].astype(np.int64),
+            "nsec": rec["stamp_nsec"].astype(np.int64),
+        }
+        for fname in ("position", "velocity", "effort", "wrench"):
+            if fname in lay.fields:
+                out[fname] = np.array(rec[fname], dtype=np.float64)
+        return out
+
+    # -- per-message fallback ---------------------------------------------------
+
+    def _gather_slow(self, topics: list[str], want: dict[str, str]):
+        from mcap.reader import SeekingReader
+        from mcap_ros2.decoder import DecoderFactory
+
+        self.f.seek(0)
+        reader = SeekingReader(
+            self.f, record_size_limit=self.size, decoder_factories=[DecoderFactory()]
+        )
+        rows: dict[str, dict[str, list]] = {t: {} for t in topics}
+        info: dict[str, Any] = {}
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=topics):
+            topic = channel.topic
+            r = rows[topic]
+            r.setdefault("sec", []).append(msg.header.stamp.sec)
+            r.setdefault("nsec", []).append(msg.header.stamp.nanosec)
+            if want[topic] == JOINT_STATE:
+                names = tuple(msg.name)
+                if topic not in info:
+                    info[topic] = names
+                perm = [names.index(j) for j in info[topic]]
+                for fname in ("position", "velocity", "effort"):
+                    v = list(getattr(msg, fname))
+                    r.setdefault(fname, []).append([v[i] for i in perm] if v else [])
+            else:
+                info.setdefault(topic, msg.header.frame_id)
+                w = msg.wrench
+                r.setdefault("wrench", []).append(
+                    [
+                        w.force.x,
+                        w.force.y,
+                        w.force.z,
+                        w.torque.x,
+                        w.torque.y,
+                        w.torque.z,
+                    ]
+                )
+        out = {}
+        for topic in topics:
+            r = rows[topic]
+            arrays: dict[str, Any] = {
+                "sec": np.array(r.get("sec", []), dtype=np.int64),
+                "nsec": np.array(r.get("nsec", []), dtype=np.int64),
+            }
+            for fname, vals in r.items():
+                if fname in ("sec", "nsec"):
+                    continue
+                if not vals or all(len(v) == 0 for v in vals):
+                    continue
+                if any(len(v) != len(vals[0]) for v in vals):
+                    raise self.fail(f"{topic}: {fname} lengths differ between messages")
+                arrays[fname] = np.array(vals, dtype=np.float64)
+            arrays["_layout"] = info.get(
+                topic, () if want[topic] == JOINT_STATE else ""
+            )
+            out[topic] = arrays
+        return out
+
