@@ -110,6 +110,14 @@ def timed(fn, *args, **kwargs):
     return time.perf_counter() - t0, out
 
 
+def _values(topic: str, msg) -> tuple | list:
+    """The compared values of one decoded message (either decoder's objects)."""
+    if topic == "/wrench_raw":
+        f, m = msg.wrench.force, msg.wrench.torque
+        return (f.x, f.y, f.z, m.x, m.y, m.z)
+    return msg.position
+
+
 def read_rosbags(path: Path) -> dict[str, np.ndarray]:
     from rosbags.highlevel import AnyReader
 
@@ -118,20 +126,7 @@ def read_rosbags(path: Path) -> dict[str, np.ndarray]:
         conns = [c for c in reader.connections if c.topic in TOPICS]
         for conn, _, raw in reader.messages(connections=conns):
             msg = reader.deserialize(raw, conn.msgtype)
-            if conn.topic == "/wrench_raw":
-                w = msg.wrench
-                pos[conn.topic].append(
-                    (
-                        w.force.x,
-                        w.force.y,
-                        w.force.z,
-                        w.torque.x,
-                        w.torque.y,
-                        w.torque.z,
-                    )
-                )
-            else:
-                pos[conn.topic].append(msg.position)
+            pos[conn.topic].append(_values(conn.topic, msg))
     return {k: np.array(v) for k, v in pos.items()}
 
 
@@ -143,20 +138,7 @@ def read_mcap_ros2(path: Path) -> dict[str, np.ndarray]:
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for _, channel, _, msg in reader.iter_decoded_messages(topics=list(TOPICS)):
-            if channel.topic == "/wrench_raw":
-                w = msg.wrench
-                pos[channel.topic].append(
-                    (
-                        w.force.x,
-                        w.force.y,
-                        w.force.z,
-                        w.torque.x,
-                        w.torque.y,
-                        w.torque.z,
-                    )
-                )
-            else:
-                pos[channel.topic].append(msg.position)
+            pos[channel.topic].append(_values(channel.topic, msg))
     return {k: np.array(v) for k, v in pos.items()}
 
 
