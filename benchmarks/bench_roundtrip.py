@@ -45,12 +45,7 @@ from surfid.fit.local import residuals  # noqa: E402
 from surfid.io import write_log  # noqa: E402
 from surfid.pipeline import FitOptions, identify  # noqa: E402
 from surfid.robot import load_robot  # noqa: E402
-from surfid.sim import (  # noqa: E402
-    circle_trajectory,
-    load_scene,
-    raster_trajectory,
-    simulate_probing,
-)
+from surfid.sim import default_trajectory, load_scene, simulate_probing  # noqa: E402
 
 SCENES = ("plane", "cylinder", "sphere", "multi")
 FORMATS = ("exc", "mat", "plog")
@@ -58,23 +53,8 @@ EXT = {"exc": "txt", "mat": "mat", "plog": "plog"}
 
 
 def trajectory(robot, scene: str):
-    """Short sessions (the sample logs' probing patterns, shortened)."""
-    if scene == "plane":
-        return raster_trajectory(robot, start_offset=(0.0, 0.0, -0.025),
-                                 line_direction=(0, 0, 1), step_direction=(1, 0, 0),
-                                 line_length=0.05, n_lines=2, spacing=0.04, speed=0.01,
-                                 lift=0.01, settle=3.0)
-    if scene == "cylinder":
-        return circle_trajectory(robot, turns=0.35, wait_for_contact=True, approach_speed=0.02)
-    if scene == "sphere":
-        return circle_trajectory(robot, speed=2.0, turns=0.2, wait_for_contact=True,
-                                 approach_speed=0.02)
-    if scene == "multi":
-        return raster_trajectory(robot, start_offset=(0.0, 0.0, -0.04), line_direction=(0, 0, 1),
-                                 step_direction=(1, 0, 0), lines=np.array([0.10, 0.30]),
-                                 line_length=0.08, speed=0.008, lift=0.03, settle=1.0,
-                                 transfer_speed=0.05)
-    raise ValueError(scene)
+    """The scene's default probing pattern (the sample logs' and ``surfid simulate``'s)."""
+    return default_trajectory(robot, scene)
 
 
 def _unit(v):

@@ -14,7 +14,7 @@ import time
 
 from surfid.robot import load_robot
 from surfid.sim import load_scene, simulate_probing
-from surfid.sim.controller import default_trajectory
+from surfid.sim.trajectory import default_trajectory
 
 
 def main() -> None:

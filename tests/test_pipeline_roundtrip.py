@@ -18,7 +18,6 @@ import pytest
 from surfid.contact import SegmentParams
 from surfid.fit import extract_surfaces
 from surfid.pipeline import (
-    _bias_terms,
     BIAS_DRIFT_RATE,
     FitOptions,
     _add_bias_covariance,

@@ -89,10 +89,11 @@ def _echo_summary(result, output: Path, fmt: str) -> None:
 @click.group(invoke_without_command=True, context_settings={"help_option_names": ["-h", "--help"]})
 @click.option("--scene", metavar="NAME|FILE",
               help="Bundled scene (plane, cylinder, sphere, multi) or a scene TOML file.")
-@click.option("--trajectory", "trajectory", metavar="circle|raster|hold|FILE",
-              help="Feed-forward: the thesis circle, a raster, hold (search and reorient "
-                   "only) or a waypoint file. Default: raster for plane and multi, "
-                   "circle otherwise.")
+@click.option("--trajectory", "trajectory", metavar="circle|touch-and-go|raster|hold|FILE",
+              help="Feed-forward: the thesis circle, the circle with a lift-off every "
+                   "10 s (touch-and-go), a raster, hold (search and reorient only) or a "
+                   "waypoint file. Default: raster for plane, sphere and multi, "
+                   "touch-and-go otherwise.")
 @click.option("--duration", type=float, default=None,
               help="Session length [s] (default: until the trajectory is done).")
 @click.option("--speed", type=float, default=1.0, show_default=True,
@@ -134,11 +135,11 @@ def simulate(ctx: click.Context, scene: str | None, trajectory: str | None,
 
     from surfid.cli.options import load_robot_or_fail
     from surfid.sim import SensorNoise, load_scene, simulate_probing
-    from surfid.sim.controller import default_trajectory, load_waypoints
+    from surfid.sim.trajectory import default_trajectory, load_waypoints
 
     robot = load_robot_or_fail(robot_name)
     sc = load_scene(scene, robot)
-    if trajectory is not None and trajectory not in ("circle", "raster", "hold"):
+    if trajectory is not None and trajectory not in ("circle", "touch-and-go", "raster", "hold"):
         traj = load_waypoints(robot, trajectory, speed=speed)
     else:
         traj = default_trajectory(robot, sc.name, kind=trajectory, speed=speed)

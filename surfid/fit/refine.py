@@ -283,8 +283,8 @@ def _solve_loop(
             s_d, s_n = cost_terms(model, xi, ni, wi)
         total_it += it
         sw = float(np.sum(wi))
-        sd_new = sd if fixed_d else max(math.sqrt(s_d / sw), 1e-12)
-        sn_new = sn if fixed_n else max(math.sqrt(s_n / (2.0 * sw)), 1e-12)
+        sd_new = sd if fixed_d else math.sqrt(max(s_d / sw, 1e-24))
+        sn_new = sn if fixed_n else math.sqrt(max(s_n / (2.0 * sw), 1e-24))
         stable = abs(sd_new / sd - 1.0) < 0.01 and abs(sn_new / sn - 1.0) < 0.01
         sd, sn = sd_new, sn_new
         new_inl = (_classify(model, x, n, td, ta) & (w > 0.0)) if reclassify else inl

@@ -10,12 +10,9 @@ truth; the log writers of :mod:`surfid.io` turn it into lab files. See
 ``docs/simulator.md``.
 """
 
-from surfid.sim.controller import (
+from surfid.sim.controller import ControllerParams, ForceController, LimitEvent, ScalarArm
+from surfid.sim.trajectory import (
     THESIS_START,
-    ControllerParams,
-    ForceController,
-    LimitEvent,
-    ScalarArm,
     Trajectory,
     TrajectoryFileError,
     cartesian_trajectory,

@@ -14,9 +14,12 @@ moments about S's origin (the conventions of :mod:`surfid.wrench`):
   robot file's (calibration tests);
 - ``w_gravity(q_reset)``: the reading at the reset pose, subtracted when the
   sensor was zeroed (thesis 3.4);
-- ``b(t)``: a slow bias drift, an Ornstein-Uhlenbeck process per component
-  starting at zero when the sensor is reset (stationary standard deviation
-  ``drift_*_sigma``, correlation time ``drift_time``);
+- ``b(t)``: a slow bias drift per component, starting at zero when the
+  sensor is reset: an Ornstein-Uhlenbeck process (correlation time
+  ``drift_time``) seen through the strain gauges' thermal lag (first order,
+  time constant ``drift_smoothing``), so the offset wanders smoothly, like a
+  temperature drift, rather than as a random walk from sample to sample;
+  stationary standard deviation ``drift_*_sigma``;
 - ``e(t)``: white noise per sample (``force_sigma``, ``moment_sigma``) at the
   sensor's output rate.
 
@@ -51,8 +54,13 @@ class SensorNoise:
     drift_force_sigma, drift_moment_sigma : float
         Stationary standard deviation of the bias drift [N], [N·m].
     drift_time : float
-        Correlation time of the drift [s]; over times much shorter it is a
-        random walk with ``sigma * sqrt(2 t / drift_time)``.
+        Correlation time of the drift's driving process [s].
+    drift_smoothing : float
+        Time constant of the thermal lag the drift is seen through [s]; over
+        times much shorter the offset changes about linearly, over longer ones
+        (but shorter than ``drift_time``) like a random walk with
+        ``sigma * sqrt(2 t / drift_time)``. 0: no lag (a plain
+        Ornstein-Uhlenbeck offset, rough from sample to sample).
     """
 
     force_sigma: float = 0.7
@@ -60,6 +68,7 @@ class SensorNoise:
     drift_force_sigma: float = 0.5
     drift_moment_sigma: float = 0.02
     drift_time: float = 300.0
+    drift_smoothing: float = 30.0
 
     def __post_init__(self) -> None:
         for name in ("force_sigma", "moment_sigma", "drift_force_sigma", "drift_moment_sigma"):
@@ -71,6 +80,11 @@ class SensorNoise:
             raise ValueError(
                 f"drift_time: expected a positive number [s], got {self.drift_time!r}")
         object.__setattr__(self, "drift_time", float(self.drift_time))
+        smooth = float(self.drift_smoothing)
+        if not (math.isfinite(smooth) and smooth >= 0):
+            raise ValueError(f"drift_smoothing: expected a non-negative number [s], "
+                             f"got {self.drift_smoothing!r}")
+        object.__setattr__(self, "drift_smoothing", smooth)
 
     @classmethod
     def none(cls) -> SensorNoise:
@@ -123,8 +137,13 @@ class NoiseStream:
         self.sig = np.array([noise.force_sigma] * 3 + [noise.moment_sigma] * 3)
         dsig = np.array([noise.drift_force_sigma] * 3 + [noise.drift_moment_sigma] * 3)
         self.phi = math.exp(-dt / noise.drift_time)
-        self.isig = dsig * math.sqrt(1.0 - self.phi * self.phi)
+        tau, lag = noise.drift_time, noise.drift_smoothing
+        # the lag lowers the stationary variance by tau / (tau + lag) (continuous
+        # time); the driving process is scaled up by the inverse
+        self.psi = math.exp(-dt / lag) if lag > 0 else 0.0
+        self.isig = dsig * math.sqrt(1.0 - self.phi * self.phi) * math.sqrt((tau + lag) / tau)
         self.state = np.zeros(6)
+        self.lag_state = np.zeros(6)
         self.first = True
         self.chunk = chunk
         self.drifts: list[NDArray[np.float64]] = []
@@ -150,9 +169,15 @@ class NoiseStream:
         if self.first:
             innov[0] = 0.0
             self.first = False
-        drift, _ = lfilter([1.0], [1.0, -self.phi], innov, axis=0,
-                            zi=(self.phi * self.state)[None, :])
-        self.state = drift[-1].copy()
+        ou, _ = lfilter([1.0], [1.0, -self.phi], innov, axis=0,
+                        zi=(self.phi * self.state)[None, :])
+        self.state = ou[-1].copy()
+        if self.psi == 0.0:
+            return white, ou
+        # first-order lag y[k] = psi y[k-1] + (1 - psi) x[k], from y = 0 at the reset
+        drift, _ = lfilter([1.0 - self.psi], [1.0, -self.psi], ou, axis=0,
+                           zi=(self.psi * self.lag_state)[None, :])
+        self.lag_state = drift[-1].copy()
         return white, drift
 
 

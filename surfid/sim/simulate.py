@@ -33,13 +33,8 @@ from numpy.typing import NDArray
 
 from surfid.robot.model import Payload, RobotModel
 from surfid.session import Note, ProbeLog
-from surfid.sim.controller import (
-    ControllerParams,
-    ForceController,
-    LimitEvent,
-    ScalarArm,
-    Trajectory,
-)
+from surfid.sim.controller import ControllerParams, ForceController, LimitEvent, ScalarArm
+from surfid.sim.trajectory import Trajectory
 from surfid.sim.physics import ContactModel, PhysicsParams, resultant
 from surfid.sim.scene import Scene
 from surfid.sim.sensor import NoiseStream, SensorModel, SensorNoise
@@ -419,7 +414,7 @@ def simulate_probing(
     scene : Scene
         The surfaces (may be empty).
     trajectory : Trajectory
-        Feed-forward (:func:`~surfid.sim.controller.circle_trajectory`, ...).
+        Feed-forward (:func:`~surfid.sim.trajectory.circle_trajectory`, ...).
     duration : float, optional
         Session length [s]. Default: until the trajectory has finished (it
         may wait for contact) plus ``tail``, at most ``max_duration``.

@@ -10,11 +10,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from surfid.robot import CONFIGS, forward_kinematics, inverse_kinematics
-from surfid.sim.controller import (
+from surfid.sim.controller import ControllerParams, ForceController, ScalarArm
+from surfid.sim.trajectory import (
     THESIS_START,
-    ControllerParams,
-    ForceController,
-    ScalarArm,
     TrajectoryFileError,
     circle_trajectory,
     hold_trajectory,
@@ -110,9 +108,56 @@ def test_raster_trajectory_structure(robot):
     p = traj.tcp2base[:, :3, 3]
     z0 = traj.tcp2base[0, :3, 2]
     depth = (p - p[0]) @ z0
-    assert depth.min() == pytest.approx(-0.02)  # two lift-offs of 10 mm
+    assert depth.min() == pytest.approx(-0.03)  # three lift-offs of 10 mm, the last one final
+    # the session ends in free air: lifted, force control off, for final_pause
+    n_end = round(1.0 / traj.h)
+    assert not traj.force_control[-n_end:].any()
+    np.testing.assert_allclose(depth[-n_end:], -0.03, atol=1e-12)
     speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / traj.h
     assert speed[traj.force_control[1:]].max() == pytest.approx(0.010, rel=1e-6)
+
+
+def test_raster_line_directions(robot):
+    # across and then down: each line starts where the transfer ends
+    traj = raster_trajectory(robot, start_offset=(0, 0, 0), lines=[0.0, 0.05],
+                             line_directions=[(1, 0, 0), (0, 0, -1)], line_length=0.04,
+                             step_direction=(1, 0, 0), lift=0.03, final_pause=0.0)
+    p = traj.tcp2base[:, :3, 3] - traj.tcp2base[0, :3, 3]
+    on = traj.force_control
+    first, second = np.flatnonzero(on[: len(on) // 2]), np.flatnonzero(on[len(on) // 2:])
+    np.testing.assert_allclose(p[first[-1]], [0.04, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(p[-1] - p[len(on) // 2 + second[0]], [0.0, 0.0, -0.04],
+                               atol=1e-12)
+    with pytest.raises(ValueError, match=r"line_directions: expected shape \(2, 3\)"):
+        raster_trajectory(robot, lines=[0.0, 0.05], line_directions=[(1, 0, 0)])
+
+
+def test_circle_touch_and_go(robot):
+    plain = circle_trajectory(robot, turns=0.25, wait_for_contact=True)
+    traj = circle_trajectory(robot, turns=0.25, wait_for_contact=True, lift_every=5.0,
+                             lift=0.03, lift_time=1.0, pause=1.0, settle=0.5)
+    h = traj.h
+    # 20 s of circle: lift-offs after 5, 10 and 15 s and a last one at the end
+    off = ~traj.force_control
+    starts = np.flatnonzero(off & ~np.concatenate([[False], off[:-1]]))
+    assert starts.size == 4
+    # each lift rises 30 mm along the start tool axis and comes back to where it left
+    z0 = traj.tcp2base[0, :3, 2]
+    p = traj.tcp2base[:, :3, 3]
+    for a in starts[:3]:
+        depth = (p[a:a + round(3.0 / h)] - p[a - 1]) @ z0
+        assert depth.min() == pytest.approx(-0.03)
+        back = a + round(2.0 / h)  # up 1 s, pause 1 s, down 1 s
+        np.testing.assert_allclose(p[back + round(1.0 / h) - 1], p[a - 1], atol=1e-12)
+    # the path itself is the plain circle, interrupted
+    on_path = traj.force_control & np.concatenate([[True], np.any(np.diff(p, axis=0) != 0, 1)])
+    np.testing.assert_allclose(p[on_path][-1], plain.tcp2base[-1, :3, 3], atol=1e-12)
+    # a wait for contact at the start and after each of the three inner lift-offs
+    assert traj.wait.sum() == 4
+    # the session ends lifted, in free air
+    assert off[-1] and (p[-1] - plain.tcp2base[-1, :3, 3]) @ z0 == pytest.approx(-0.03)
+    with pytest.raises(ValueError, match="lift_every"):
+        circle_trajectory(robot, lift_every=-1.0)
 
 
 def test_raster_rejects_axial_direction(robot):

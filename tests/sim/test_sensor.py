@@ -20,7 +20,7 @@ def test_white_noise_statistics():
 
 
 def test_drift_is_slow_and_starts_at_zero():
-    noise = SensorNoise(drift_force_sigma=0.5, drift_time=300.0)
+    noise = SensorNoise(drift_force_sigma=0.5, drift_time=300.0, drift_smoothing=0.0)
     runs = np.stack([draw_noise(noise, 10_000, 0.01, np.random.default_rng(s))[1]
                      for s in range(200)])
     assert np.all(runs[:, 0] == 0.0)
@@ -30,6 +30,26 @@ def test_drift_is_slow_and_starts_at_zero():
     assert runs[:, -1, :3].std() == pytest.approx(expect, rel=0.1)
     # slow: the step-to-step change is tiny compared with the white noise
     assert np.abs(np.diff(runs[0, :, 0])).max() < 0.02
+
+
+def test_drift_through_the_thermal_lag():
+    # OU x (correlation time tau, scaled by sqrt((tau + L) / tau)) through a first-order
+    # lag L: var(y) = var(x) tau / (tau + L) = sigma^2 stationary, and y' = (x - y) / L
+    # has var(x - y) / L^2 = sigma^2 / (L tau): over 1 s the offset moves
+    # sigma / sqrt(L tau) = 5.3 mN, against sigma sqrt(2 / tau) = 41 mN without the lag
+    sigma, tau, lag = 0.5, 300.0, 30.0
+    noise = SensorNoise(drift_force_sigma=sigma, drift_time=tau, drift_smoothing=lag)
+    runs = np.stack([draw_noise(noise, 4000, 1.0, np.random.default_rng(s))[1][:, :3]
+                     for s in range(60)])
+    assert np.all(runs[:, 0] == 0.0)
+    late = runs[:, 2000:]  # more than 6 tau after the reset: stationary
+    assert late.std() == pytest.approx(sigma, rel=0.1)
+    step = np.diff(late, axis=1)
+    assert step.std() == pytest.approx(sigma / np.sqrt(lag * tau), rel=0.1)
+    rough = np.stack([draw_noise(SensorNoise(drift_force_sigma=sigma, drift_time=tau,
+                                             drift_smoothing=0.0), 4000, 1.0,
+                                 np.random.default_rng(s))[1][2000:, :3] for s in range(60)])
+    assert np.diff(rough, axis=1).std() == pytest.approx(sigma * np.sqrt(2 / tau), rel=0.1)
 
 
 def test_stream_chunks_do_not_change_the_noise():
