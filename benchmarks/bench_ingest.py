@@ -11,7 +11,10 @@ a. the baseline: bare ``pandas.read_csv(path, sep=r"\\s+", comment="%",
    header=None)``;
 b. the whole ingest: ``surfid.io.read_log`` (parse, convert, checks) plus
    ``surfid.session_file.write_session`` (forward kinematics for /tf, CDR,
-   zstd chunks, index); target <= 2.5 x the baseline;
+   zstd chunks, index, fsync, rename); target <= 2.5 x the baseline. The
+   session of the previous run is deleted before each write, outside the
+   timing, so that every run writes a new file as ``surfid ingest`` does
+   (replacing a 290 MB file costs the file system about 0.1 s more);
 c. reading the session back into arrays: surfid's vectorised path versus
    per-message decoding of the same topics with rosbags and with mcap_ros2;
    target >= 5 x faster than rosbags.
@@ -110,6 +113,13 @@ def timed(fn, *args, **kwargs):
     return time.perf_counter() - t0, out
 
 
+def timed_cpu(fn, *args, **kwargs):
+    """Wall time, CPU time of the process (all threads) and the result."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = fn(*args, **kwargs)
+    return time.perf_counter() - t0, time.process_time() - c0, out
+
+
 def _values(topic: str, msg) -> tuple | list:
     """The compared values of one decoded message (either decoder's objects)."""
     if topic == "/wrench_raw":
@@ -184,23 +194,34 @@ def main(argv: list[str] | None = None) -> int:
 
         reps = max(1, args.repeat)
         # baseline and ingest interleaved, so that load from other processes on a
-        # shared machine hits both alike; the best run of each is reported
-        dt_base = dt_ingest = dt_read = dt_write = math.inf
+        # shared machine hits both alike; the best run of each is reported, and
+        # every run's ratio. The CPU seconds show how much of the machine each
+        # used: the ingest runs on two threads, so when other jobs take a core its
+        # wall time tends to its CPU time while the one-threaded baseline keeps its
+        # own.
+        best_base = best_ingest = (math.inf,)
+        ratios = []
         for _ in range(reps):
-            dt, df = timed(pd.read_csv, log_path, sep=r"\s+", comment="%", header=None)
-            dt_base = min(dt_base, dt)
+            dt, cpu, df = timed_cpu(
+                pd.read_csv, log_path, sep=r"\s+", comment="%", header=None
+            )
+            best_base = min(best_base, (dt, cpu))
             if df.shape != (n, len(COLUMNS)):
                 say(f"baseline read {df.shape}, expected {(n, len(COLUMNS))}")
                 return 1
             del df
-            t_read, logs = timed(read_log, log_path, robot)
+            out.unlink(missing_ok=True)
+            t_read, c_read, logs = timed_cpu(read_log, log_path, robot)
             [log] = logs
-            t_write, _ = timed(write_session, log, out, robot)
-            if t_read + t_write < dt_ingest:
-                dt_ingest, dt_read, dt_write = t_read + t_write, t_read, t_write
+            t_write, c_write, _ = timed_cpu(write_session, log, out, robot)
+            ratios.append((t_read + t_write) / dt)
+            run = (t_read + t_write, c_read + c_write, t_read, t_write)
+            best_ingest = min(best_ingest, run)
+        dt_base, cpu_base = best_base
+        dt_ingest, cpu_ingest, dt_read, dt_write = best_ingest
         say(
             f"(a) pandas.read_csv baseline     {dt_base:7.2f} s  {n / dt_base:12,.0f} "
-            "rows/s"
+            f"rows/s  [CPU {cpu_base:.2f} s]"
         )
         ratio = dt_ingest / dt_base
         say(
@@ -208,7 +229,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{n / dt_ingest:12,.0f} rows/s"
             f"  = {ratio:.2f} x baseline (target <= 2.5) "
             f"[read_log {dt_read:.2f} s + write_session {dt_write:.2f} s; "
+            f"CPU {cpu_ingest:.2f} s = {cpu_ingest / cpu_base:.2f} x baseline's; "
             f"session {out.stat().st_size / 1e6:.1f} MB]"
+        )
+        say(
+            "    ingest / baseline of each run  " + " ".join(f"{r:.2f}" for r in ratios)
         )
 
         n_msgs = n * len(TOPICS)

@@ -344,7 +344,7 @@ def write_mcap(
     schemas: Mapping[str, str],
     chunk_bytes: int,
     zstd_level: int,
-    crc: bool = True,
+    chunk_crc: bool | None = None,
 ) -> None:
     """Write a whole MCAP file (profile ros2) to the binary file ``f``.
 
@@ -353,6 +353,13 @@ def write_mcap(
     in cache, while earlier chunks are compressed on worker threads and
     written in order by one more thread (numpy copies, zstd, crc32 and file
     writes release the GIL).
+
+    Integrity: a compressed chunk carries the checksum of its records in the
+    compression frame (zstd: XXH64 content checksum; lz4: content checksum),
+    which every zstd / lz4 decoder verifies, and its MCAP ``uncompressed_crc``
+    is 0 ("not computed", which MCAP readers skip), unless ``chunk_crc`` is
+    True; an uncompressed chunk always gets the CRC-32 of its records. The
+    data-end record holds the CRC-32 of the whole data section.
     """
     import lz4.frame
     import zstandard
@@ -511,15 +518,19 @@ def write_mcap(
             index.append((topics[k].channel_id, entries.tobytes()))
         return data, int(union[a]), int(union[b - 1]), index
 
+    crc = compression == "" if chunk_crc is None else chunk_crc
+
     def pack(data: NDArray[np.uint8]) -> tuple[bytes | NDArray[np.uint8], int]:
         """Compressed records and the CRC of the uncompressed ones (worker thread)."""
         c = zlib.crc32(data) if crc else 0
         if compression == "zstd":
             if not hasattr(local, "zstd"):
-                local.zstd = zstandard.ZstdCompressor(level=zstd_level)
+                local.zstd = zstandard.ZstdCompressor(
+                    level=zstd_level, write_checksum=True, write_content_size=True
+                )
             return local.zstd.compress(data), c
         if compression == "lz4":
-            return lz4.frame.compress(data), c
+            return lz4.frame.compress(data, content_checksum=True), c
         return data, c
 
     local = threading.local()  # one compressor per worker thread
@@ -679,16 +690,24 @@ class ChunkReader:
             or (comp and usize > 4096 * clen + 2**20)
         ):
             raise self.fail(f"chunk at offset {start}: inconsistent sizes")
-        if comp == "zstd":
-            raw = zstandard.ZstdDecompressor().decompress(packed, max_output_size=usize)
-        elif comp == "lz4":
-            raw = lz4.frame.decompress(packed)
-        elif comp == "":
-            raw = packed
-        else:
+        # the decoders verify the frame's content checksum where it has one
+        try:
+            if comp == "zstd":
+                raw = zstandard.ZstdDecompressor().decompress(
+                    packed, max_output_size=usize
+                )
+            elif comp == "lz4":
+                raw = lz4.frame.decompress(packed)
+            elif comp == "":
+                raw = packed
+            else:
+                raise self.fail(
+                    f"chunk at offset {start}: unsupported compression {comp!r}"
+                )
+        except (zstandard.ZstdError, RuntimeError) as err:  # lz4: RuntimeError
             raise self.fail(
-                f"chunk at offset {start}: unsupported compression {comp!r}"
-            )
+                f"chunk at offset {start}: cannot decompress ({err}; damaged)"
+            ) from err
         if len(raw) != usize or (crc and zlib.crc32(raw) != crc):
             raise self.fail(f"chunk at offset {start}: CRC or size mismatch (damaged)")
         return block, raw

@@ -82,7 +82,8 @@ FRAMES = ("base", "flange", "sensor", "tcp")
 _quaternion_from_matrix = quaternion_from_matrix  # the older private name
 
 CHUNK_BYTES = 1 << 20  #: target uncompressed chunk size [bytes]; small enough for cache
-ZSTD_LEVEL = -3  #: a fast level: 2.4x faster than level 1 for a 7% larger file
+ZSTD_LEVEL = -5  #: a fast level: 2x faster than level 1 for a 9% larger file
+FK_BATCH = 4096  #: samples per forward-kinematics batch for /tf (fastest measured)
 
 # ---------------------------------------------------------------------------
 # ROS 2 message definitions (ros2msg: top-level type, then its dependencies)
@@ -446,10 +447,7 @@ def _topics(log, robot, rows_main, union, extras, extra_ns) -> list[Topic]:
     ]
     ok = np.all(np.isfinite(log.q), axis=1)
     q_ok = log.q if ok.all() else log.q[ok]
-
-    def flange_poses(a: int, b: int) -> NDArray[np.float64]:
-        return pose7(forward_kinematics(robot, q_ok[a:b]))
-
+    flange_poses = _FlangePoses(robot, q_ok)
     topics.insert(
         0,
         Topic(
@@ -484,6 +482,40 @@ def _topics(log, robot, rows_main, union, extras, extra_ns) -> list[Topic]:
             )
         )
     return topics
+
+
+class _FlangePoses:
+    """``(a, b) -> (b - a, 7)`` flange poses of ``q[a:b]``, computed in batches.
+
+    The writer asks for consecutive ranges of a chunk's size. The forward
+    kinematics and the quaternions run on :data:`FK_BATCH` samples at a time
+    (a quarter less CPU than a chunk's thousand: fewer numpy calls, still in
+    cache), and each batch is kept until the ranges move past it. Each pose
+    depends on its own joint values and the fixed batch boundaries only, so
+    the file stays the same for the same log.
+    """
+
+    def __init__(self, robot: RobotModel, q: NDArray[np.float64]) -> None:
+        self.robot = robot
+        self.q = q
+        self.batch = -1
+        self.poses = np.zeros((0, 7))
+
+    def __call__(self, a: int, b: int) -> NDArray[np.float64]:
+        parts = []
+        while a < b:
+            j = a // FK_BATCH
+            lo = j * FK_BATCH
+            if j != self.batch:
+                q = self.q[lo : lo + FK_BATCH]
+                self.poses = pose7(forward_kinematics(self.robot, q))
+                self.batch = j
+            hi = min(b, lo + FK_BATCH)
+            parts.append(self.poses[a - lo : hi - lo])
+            a = hi
+        if len(parts) == 1:
+            return parts[0]
+        return np.concatenate(parts) if parts else np.zeros((0, 7))
 
 
 def _metadata(

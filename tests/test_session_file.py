@@ -194,6 +194,106 @@ def test_large_log_uses_several_chunks_and_stays_exact(
     assert len(summary.chunk_indexes) > 10
 
 
+def _chunks(path):
+    """The chunk records of an MCAP file, in file order."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        return [
+            r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)
+        ]
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_every_chunk_is_checksummed_and_damage_is_caught(
+    tmp_path, robot, rng, compression
+):
+    import zlib
+
+    import lz4.frame
+    import zstandard
+
+    path = tmp_path / "c.mcap"
+    write_session(make_log(rng, n=200), path, robot, compression=compression)
+    [chunk] = _chunks(path)
+    assert chunk.compression == compression
+    if compression == "zstd":
+        # the zstd frame carries the checksum of the records; MCAP's CRC is 0
+        # ("not computed", which MCAP readers skip)
+        assert zstandard.get_frame_parameters(chunk.data).has_checksum
+        assert chunk.uncompressed_crc == 0
+        records = zstandard.ZstdDecompressor().decompress(chunk.data)
+    elif compression == "lz4":
+        assert chunk.data[4] & 0x04  # FLG byte: content checksum present
+        assert chunk.uncompressed_crc == 0
+        records = lz4.frame.decompress(chunk.data)
+    else:
+        records = chunk.data
+        assert chunk.uncompressed_crc == zlib.crc32(records) != 0
+    assert len(records) == chunk.uncompressed_size
+    data = bytearray(path.read_bytes())
+    at = bytes(data).index(chunk.data) + len(chunk.data) // 2
+    data[at] ^= 0x10  # one bit in the middle of the chunk's (compressed) records
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(LogFormatError, match="damaged") as err:
+        read_session(bad)
+    assert str(bad) in str(err.value)
+
+
+def test_same_log_gives_the_same_bytes(tmp_path, robot, rng, monkeypatch):
+    import surfid.session_file as sf
+
+    monkeypatch.setattr(sf, "CHUNK_BYTES", 16 * 1024)  # many chunks in flight
+    monkeypatch.setattr(sf, "FK_BATCH", 300)
+    log = make_log(rng, n=3000)
+    extra = {"/wrench_contact": (log.t[::5] + 1e-4, np.ones((600, 6)), "sensor")}
+    for name in ("a", "b"):
+        write_session(log, tmp_path / f"{name}.mcap", robot, extra_topics=extra)
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+    assert len(_chunks(tmp_path / "a.mcap")) > 10
+
+
+def test_tf_is_the_kinematics_across_batch_and_chunk_boundaries(
+    tmp_path, robot, rng, monkeypatch
+):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    import surfid.session_file as sf
+
+    monkeypatch.setattr(sf, "CHUNK_BYTES", 8 * 1024)  # about 11 samples a chunk
+    monkeypatch.setattr(sf, "FK_BATCH", 37)  # batches straddle the chunks
+    log = make_log(rng, n=700)  # sample 7 has a NaN joint: no /tf message
+    path = tmp_path / "tf.mcap"
+    write_session(log, path, robot)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        tf = [m for _, _, _, m in reader.iter_decoded_messages(topics=["/tf"])]
+    ok = np.all(np.isfinite(log.q), axis=1)
+    fk = forward_kinematics(robot, log.q[ok])
+    assert len(tf) == ok.sum() == log.n - 1
+    got = np.array(
+        [
+            [
+                m.transforms[0].transform.translation.x,
+                m.transforms[0].transform.translation.y,
+                m.transforms[0].transform.translation.z,
+            ]
+            for m in tf
+        ]
+    )
+    assert_allclose(got, fk[:, :3, 3], atol=1e-12)
+    rot = np.array(
+        [
+            _matrix(r.x, r.y, r.z, r.w)
+            for r in (m.transforms[0].transform.rotation for m in tf)
+        ]
+    )
+    assert_allclose(rot, fk[:, :3, :3], atol=1e-12)
+
+
 # ---------------------------------------------------------------------------
 # independent readers
 

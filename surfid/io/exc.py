@@ -7,15 +7,18 @@ reference motor radians to joint radians with the robot's gear ratios and
 wrist coupling, motor velocities likewise, and the raw left-handed wrench
 [N, N·dm] to the right-handed sensor frame S [N, N·m].
 
-The data are parsed in chunks of :data:`surfid.io.text.CHUNK_BYTES` with the
-C parser of :func:`pandas.read_csv` (the fast path, on up to two threads);
-a chunk the fast path rejects is scanned line by line to name the exact
-line. So a log never has to fit in memory as text, and the parsed numbers
-are converted to SI chunk by chunk.
+The data are parsed in chunks of :data:`surfid.io.text.CHUNK_BYTES` on up to
+two threads. A chunk of plain lines (numbers separated by single spaces, as
+Exc_handler writes them) is parsed by pyarrow's CSV reader, the fastest path;
+any other chunk (tabs, runs of blanks, comments, blank lines, bad lines) by
+the C parser of :func:`pandas.read_csv`; a chunk both reject is scanned line
+by line to name the exact line. So a log never has to fit in memory as text,
+and the parsed numbers are converted to SI chunk by chunk.
 """
 
 from __future__ import annotations
 
+import functools
 import io
 import itertools
 import mmap
@@ -271,11 +274,13 @@ def apply_map(
 
 @dataclass(frozen=True)
 class _Converter:
-    """Lab units to SI for one chunk, column by column (runs on the workers).
+    """Lab units to SI for one chunk, column by column, into the output arrays.
 
     Joint groups: ``q = joint_from_motor @ m``, evaluated with the non-zero
     entries of the matrix only (7 on the IRB-2000) straight from the parsed
-    columns; the wrench: ``raw * raw_signs``; torques as they are.
+    columns; the wrench: ``raw * raw_signs``; torques as they are. The
+    results are written into the given destination rows, so a parsed chunk
+    is read once and the output written once (no intermediate arrays).
     """
 
     layout: _Layout
@@ -292,12 +297,15 @@ class _Converter:
         return cls(layout, np.array(robot.sensor.raw_signs), terms)
 
     def __call__(
-        self, columns: list[NDArray[np.float64]]
-    ) -> dict[str, NDArray[np.float64]]:
-        r = columns[0].shape[0] if columns else 0
-        out = {"t": np.ascontiguousarray(columns[self.layout.t])}
+        self,
+        columns: list[NDArray[np.float64]],
+        t: NDArray[np.float64],
+        out: dict[str, NDArray[np.float64]],
+    ) -> None:
+        """Convert ``columns`` (the parsed file columns) into ``t`` and ``out``."""
+        t[:] = columns[self.layout.t]
         for group, idx in self.layout.groups.items():
-            block = np.empty((r, 6))
+            block = out[group]
             if group in ("q", "q_ref", "qd"):
                 for i, terms in enumerate(self.terms):
                     col = block[:, i]
@@ -314,8 +322,6 @@ class _Converter:
             else:
                 for k, i in enumerate(idx):
                     block[:, k] = columns[i]
-            out[group] = block
-        return out
 
 
 def _anonymous(shape: tuple[int, ...], dtype: type = np.float64) -> NDArray:
@@ -324,20 +330,30 @@ def _anonymous(shape: tuple[int, ...], dtype: type = np.float64) -> NDArray:
     Like :func:`numpy.empty`, but numpy's ``madvise(MADV_HUGEPAGE)`` on large
     arrays is skipped: on kernels that then compact memory on every page
     fault (``transparent_hugepage/defrag = madvise``, common on VMs) that
-    advice made filling the output arrays four times slower. The memory is
-    returned when the array is garbage-collected.
+    advice made filling the output arrays four times slower. The pages are
+    allocated up front (the capacity is an estimate of the rows, see
+    :class:`_Sink`). The memory is returned when the array is
+    garbage-collected.
     """
     count = int(np.prod(shape))
     size = max(count * np.dtype(dtype).itemsize, 1)
-    return np.frombuffer(mmap.mmap(-1, size), dtype=dtype, count=count).reshape(shape)
+    if hasattr(mmap, "MAP_ANONYMOUS"):
+        # private, and faulted in by one call (MAP_POPULATE where the OS has it):
+        # cheaper than a page fault per 4 KiB while the chunks are converted
+        flags = mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS | getattr(mmap, "MAP_POPULATE", 0)
+        buf = mmap.mmap(-1, size, flags=flags)
+    else:  # pragma: no cover - Windows
+        buf = mmap.mmap(-1, size)
+    return np.frombuffer(buf, dtype=dtype, count=count).reshape(shape)
 
 
 class _Sink:
     """Output columns in SI, preallocated and filled chunk by chunk.
 
-    Copying each converted chunk straight into the final arrays costs one
+    Converting each parsed chunk straight into the final arrays costs one
     pass over the numbers and no concatenation. The capacity is estimated
-    from the file size; pages never written are never allocated.
+    from the file size and the lines of the first chunk (about 5 % more than
+    the rows); the arrays grow if it is too small.
     """
 
     def __init__(self, layout: _Layout, capacity: int):
@@ -360,17 +376,18 @@ class _Sink:
         self.capacity = cap
 
     def put(
-        self, pieces: dict[str, NDArray[np.float64]], lines: NDArray[np.int64]
+        self,
+        columns: list[NDArray[np.float64]],
+        lines: NDArray[np.int64],
+        convert: _Converter,
     ) -> None:
-        """Append one chunk converted by :class:`_Converter` (``t`` and the groups)."""
+        """Append one parsed chunk, converted to SI straight into the arrays."""
         r = lines.shape[0]
         a, b = self.n, self.n + r
         if b > self.capacity:
             self._grow(b)
-        self.t[a:b] = pieces["t"]
+        convert(columns, self.t[a:b], {g: out[a:b] for g, out in self.cols.items()})
         self.lines[a:b] = lines
-        for group, out in self.cols.items():
-            out[a:b] = pieces[group]
         self.n = b
 
     def get(self, group: str) -> NDArray[np.float64] | None:
@@ -383,6 +400,80 @@ def _data_lines(chunk: bytes, first: int) -> list[int]:
     return [
         line for line, raw in iter_lines(chunk, first) if raw.split(b"%", 1)[0].strip()
     ]
+
+
+@functools.cache
+def _arrow_options(ncol: int):
+    """pyarrow CSV options for ``ncol`` float64 columns separated by one space."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    names = [f"c{i}" for i in range(ncol)]
+    parse = pacsv.ParseOptions(
+        delimiter=" ",
+        quote_char=False,
+        double_quote=False,
+        escape_char=False,
+        newlines_in_values=False,
+        ignore_empty_lines=False,  # a blank line is then an error: line numbers hold
+    )
+    convert = pacsv.ConvertOptions(
+        column_types=dict.fromkeys(names, pa.float64()),
+        null_values=[],  # every field must be a number (NaN and Inf included)
+        strings_can_be_null=False,
+        quoted_strings_can_be_null=False,
+    )
+    return names, parse, convert
+
+
+def _fast_arrow(
+    chunk: bytes, ncol: int
+) -> tuple[list[NDArray[np.float64]], int] | None:
+    """Parse a chunk of plain lines with pyarrow's CSV reader; ``None`` if it cannot.
+
+    Plain lines are ``ncol`` numbers separated by single spaces, without
+    comments or blank lines: what Exc_handler writes. The reader splits on
+    single spaces and demands exactly ``ncol`` float64 fields on every line,
+    so a tab, a run of blanks, a leading or trailing blank (an empty field),
+    a ``%`` comment, a blank line or a bad field makes it fail, and the chunk
+    goes to the pandas path. Every number it accepts reads as :func:`float`
+    reads it (correctly rounded; ``NaN``/``Inf`` in any case), except the
+    ``nan(...)`` payload syntax, so chunks holding ``(`` are left to pandas;
+    so are chunks with a CR that does not end a line (pyarrow would end the
+    line there). So every line is one row: the row count is the line count.
+    The whole chunk is one block (``block_size``), so each column comes out
+    as one array, without a copy. Runs on the worker threads (the GIL is
+    released while parsing).
+
+    Returns the columns and the number of lines, or ``None``.
+    """
+    if not chunk or b"(" in chunk:
+        return None
+    if b"\r" in chunk and chunk.count(b"\r") != chunk.count(b"\r\n"):
+        return None
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    names, parse, convert = _arrow_options(ncol)
+    read = pacsv.ReadOptions(
+        column_names=names, use_threads=False, block_size=len(chunk) + 1
+    )
+    try:
+        table = pacsv.read_csv(
+            pa.py_buffer(chunk),
+            read_options=read,
+            parse_options=parse,
+            convert_options=convert,
+        )
+    except Exception:  # any complaint: the pandas path, then the careful scan
+        return None
+    if table.num_columns != ncol:
+        return None
+    columns = [
+        col.chunk(0).to_numpy() if col.num_chunks == 1 else col.to_numpy()
+        for col in table.columns
+    ]
+    return columns, table.num_rows
 
 
 def _fast(
@@ -450,17 +541,21 @@ def _scan(
 
 
 _Result = tuple[
-    dict[str, NDArray[np.float64]], NDArray[np.int64], list[BadLine], int | None, int
+    list[NDArray[np.float64]], NDArray[np.int64], list[BadLine], int | None, int
 ]
 
 
-def _work(chunk: bytes, convert: _Converter, stop_early: bool) -> _Result:
-    """Parse and convert one chunk on a worker thread, numbering its lines from 1.
+def _work(chunk: bytes, ncol: int, stop_early: bool) -> _Result:
+    """Parse one chunk on a worker thread, numbering its lines from 1.
 
-    Returns the SI pieces (``t`` and the groups), the line of each row, the
+    Returns the file's columns (in file units), the line of each row, the
     bad lines, the last data line and the number of lines in the chunk.
     """
-    ncol = convert.layout.ncol
+    arrow = _fast_arrow(chunk, ncol)
+    if arrow is not None:
+        columns, n_lines = arrow
+        lines = np.arange(1, n_lines + 1, dtype=np.int64)
+        return columns, lines, [], (n_lines or None), n_lines
     # numpy counts newlines twice as fast as bytes.count
     newlines = int(np.count_nonzero(np.frombuffer(chunk, dtype=np.uint8) == 10))
     n_lines = newlines + (0 if chunk.endswith(b"\n") else 1)
@@ -471,7 +566,7 @@ def _work(chunk: bytes, convert: _Converter, stop_early: bool) -> _Result:
     else:
         columns, lines = fast
         bad, last = [], (int(lines[-1]) if lines.size else None)
-    return convert(columns), lines, bad, last, n_lines
+    return columns, lines, bad, last, n_lines
 
 
 def _not_exc(path: str, line: int, raw: bytes) -> LogFormatError:
@@ -599,13 +694,13 @@ def read(
 
     def consume(result: _Result) -> None:
         nonlocal last_data, offset
-        pieces, lines, bad, last, n_lines = result
+        columns, lines, bad, last, n_lines = result
         if offset:
             lines += offset
             bad = [replace(b, line=b.line + offset) for b in bad]
             last = None if last is None else last + offset
         tracker.feed(bad, last)
-        sink.put(pieces, lines)
+        sink.put(columns, lines, convert)
         if last is not None:
             last_data = last
         offset += n_lines
@@ -618,7 +713,7 @@ def read(
         data_chunks = itertools.chain([data], (c for c, _ in stream))
         del data, start  # the chain holds the first chunk until it is parsed
         for chunk in data_chunks:
-            queue.append(pool.submit(_work, chunk, convert, stop_early))
+            queue.append(pool.submit(_work, chunk, layout.ncol, stop_early))
             del chunk
             while len(queue) > workers:
                 consume(queue.popleft().result())

@@ -476,3 +476,113 @@ def test_sniff():
     assert not exc.sniff(b"MATLAB 5.0 MAT-file")
     assert not exc.sniff(b"0 1\x00 2\n")
     assert not exc.sniff(b"\xff\xfe0 1 2\n")
+
+
+# ---------------------------------------------------------------------------
+# the parse paths: pyarrow for plain lines, pandas for the rest, the line scan
+
+
+def _tricky_rows(rng, n=300):
+    """Rows of 31 fields that stress number parsing: 17 significant digits,
+    exponents, signed zeros, NaN/Inf in several spellings, leading '+' or '.'."""
+    rows = []
+    spellings = ["-0.0", "+1.5", ".5", "7.", "1E+05", "-2.5e-3", "0001.25"]
+    specials = ["NaN", "nan", "Inf", "-inf", "INF", "Infinity"]
+    for k in range(n):
+        fields = [f"{k * 0.005:.3f}"]
+        for j in range(30):
+            x = float(rng.normal() * 10.0 ** rng.integers(-8, 8))
+            fields.append(repr(x) if j % 3 else f"{x:.17e}")
+        fields[5] = spellings[k % len(spellings)]
+        if k % 50 == 7:
+            fields[9] = specials[(k // 50) % len(specials)]
+        rows.append(" ".join(fields))
+    return rows
+
+
+def _parse_paths(monkeypatch):
+    """Count which path parsed each chunk (arrow, pandas, or neither: the scan)."""
+    used = {"arrow": 0, "pandas": 0}
+    arrow, pandas = exc._fast_arrow, exc._fast
+
+    def counted_arrow(*args):
+        out = arrow(*args)
+        used["arrow"] += out is not None
+        return out
+
+    def counted_pandas(*args):
+        out = pandas(*args)
+        used["pandas"] += out is not None
+        return out
+
+    monkeypatch.setattr(exc, "_fast_arrow", counted_arrow)
+    monkeypatch.setattr(exc, "_fast", counted_pandas)
+    return used
+
+
+def _same_bits(a, b):
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.tobytes() == b.tobytes()
+
+
+def test_plain_lines_take_the_arrow_path_and_read_as_float_does(
+    tmp_path, robot, rng, monkeypatch
+):
+    monkeypatch.setattr(text, "CHUNK_BYTES", 8192)  # several chunks, both workers
+    p = tmp_path / "plain.txt"
+    p.write_text(SPEC_HEADER + "\n".join(_tricky_rows(rng)) + "\n")
+    crlf = tmp_path / "crlf.txt"
+    crlf.write_bytes(p.read_bytes().replace(b"\n", b"\r\n"))
+    used = _parse_paths(monkeypatch)
+    [fast] = read(p, robot)
+    assert used["arrow"] > 3 and used["pandas"] == 0
+    [fast_crlf] = read(crlf, robot)
+    assert used["pandas"] == 0
+    for name in ("t", "q", "q_ref", "qd", "tau", "wrench"):
+        assert _same_bits(getattr(fast, name), getattr(fast_crlf, name)), name
+    # the same file through the line scan, which parses every field with float()
+    monkeypatch.setattr(exc, "_fast_arrow", lambda *a: None)
+    monkeypatch.setattr(exc, "_fast", lambda *a: None)
+    [scan] = read(p, robot)
+    for name in ("t", "q", "q_ref", "qd", "tau", "wrench", "valid"):
+        assert _same_bits(getattr(fast, name), getattr(scan, name)), name
+    assert fast.notes == scan.notes
+    assert np.signbit(fast.q_ref[:, 3]).any()  # the "-0.0" fields kept their sign
+
+
+def test_other_lines_take_the_pandas_path(tmp_path, robot, rng, monkeypatch):
+    rows = _tricky_rows(rng, 40)
+    variants = {
+        "tabs": [r.replace(" ", "\t") for r in rows],
+        "blanks": [r.replace(" ", "  ") for r in rows],
+        "crlf": [r + " \r" for r in rows],  # a trailing blank, then CRLF
+        "comment": [*rows[:20], "% a comment", *rows[20:]],
+    }
+    for name, lines in variants.items():
+        used = _parse_paths(monkeypatch)
+        p = tmp_path / f"{name}.txt"
+        p.write_text(SPEC_HEADER + "\n".join(lines) + "\n")
+        [log] = read(p, robot)
+        assert used == {"arrow": 0, "pandas": 1}, name
+        assert log.n == 40, name
+
+
+def test_nan_payload_is_a_bad_field_not_nan(tmp_path, robot):
+    # pyarrow would read "nan(1)" as NaN; Python's float() (and so surfid) does not
+    rows = [SPEC_ROW.replace("0.000", f"{k * 0.005:.3f}", 1) for k in range(5)]
+    rows[2] = rows[2].replace("-0.012", "nan(1)")
+    p = tmp_path / "x.txt"
+    p.write_text(SPEC_HEADER + "\n".join(rows) + "\n")
+    with pytest.raises(LogFormatError, match="field 26 is 'nan\\(1\\)'") as err:
+        read(p, robot)
+    assert err.value.line == 9
+
+
+def test_lone_carriage_return_is_not_a_line_end(tmp_path, robot):
+    # pyarrow would split the line at the CR into two good rows
+    rows = [SPEC_ROW.replace("0.000", f"{k * 0.005:.3f}", 1) for k in range(6)]
+    p = tmp_path / "x.txt"
+    p.write_text(SPEC_HEADER + rows[0] + "\n" + rows[1] + "\r" + rows[2] + "\n")
+    with pytest.raises(LogFormatError, match="expected 31 fields, got 62") as err:
+        read(p, robot)
+    assert err.value.line == 8
