@@ -4,7 +4,8 @@
         [--formats exc,mat,plog] [--seed S] [--json OUT.json] [--points]
 
 For each built-in scene (plane, cylinder, sphere, multi) and each lab format
-(exc, mat, plog) a session is simulated (:func:`surfid.sim.simulate_probing`,
+(exc, mat, plog) a session is simulated (:func:`surfid.sim.simulate_probing`
+with the scene's default probing pattern, :func:`surfid.sim.default_trajectory`;
 fixed seeds, one seed per scene and format so the twelve cases are independent
 realisations), written with the lab writer (the plog one with the 1 kHz force
 signal), and identified with :func:`surfid.pipeline.identify` (truth as
@@ -14,14 +15,14 @@ spurious. Printed per true surface:
 
 - plane: normal tilt [deg] and offset error [mm] (along the true normal at the
   inliers' centroid);
-- cylinder: axis angle [deg], axis shift [mm] (perpendicular to the true axis,
+- cylinder: axis tilt [deg], axis shift [mm] (perpendicular to the true axis,
   at the inliers' centroid), radius error [mm];
 - sphere: centre shift [mm], radius error [mm];
 
 each with ``z = error / reported stderr`` (the stderr of the report, i.e.
-inflated for correlated residuals; RMS of the group for vector errors) and,
-per case, the mean distance of the contact points to the true scene and the
-kind check. ``--points`` also prints the contact-point error statistics
+inflated for correlated residuals; RMS of the group for vector errors), the
+targets of :mod:`surfid.sim.accuracy` it misses (if any) and, per case, the
+mean distance of the contact points to the true scene and the kind check. ``--points`` also prints the contact-point error statistics
 (signed distance to the truth, normal angle to the true normal).
 """
 
@@ -46,6 +47,7 @@ from surfid.io import write_log  # noqa: E402
 from surfid.pipeline import FitOptions, identify  # noqa: E402
 from surfid.robot import load_robot  # noqa: E402
 from surfid.sim import default_trajectory, load_scene, simulate_probing  # noqa: E402
+from surfid.sim.accuracy import STDERR_OF, target_failures  # noqa: E402
 
 SCENES = ("plane", "cylinder", "sphere", "multi")
 FORMATS = ("exc", "mat", "plog")
@@ -74,7 +76,7 @@ def surface_errors(model, true, points):
         # above it along its normal
         p_t = c - (c @ n_t - true.offset) * n_t
         d_f = p_t @ n_f - o_f
-        return {"angle": tilt, "offset": -float(d_f)}
+        return {"tilt": tilt, "offset": -float(d_f)}
     if true.kind == "cylinder":
         a_t, a_f = _unit(true.axis_direction), _unit(model.axis_direction)
         if a_t @ a_f < 0:
@@ -85,7 +87,7 @@ def surface_errors(model, true, points):
         p_f = model.axis_point + ((c - model.axis_point) @ a_f) * a_f
         d = p_f - p_t
         d -= (d @ a_t) * a_t
-        return {"angle": ang, "shift": float(np.linalg.norm(d)),
+        return {"tilt": ang, "shift": float(np.linalg.norm(d)),
                 "radius": float(model.radius - true.radius)}
     d = np.asarray(model.center) - np.asarray(true.center)
     return {"shift": float(np.linalg.norm(d)), "radius": float(model.radius - true.radius)}
@@ -93,12 +95,9 @@ def surface_errors(model, true, points):
 
 def _z(kind, err, g):
     """error / stderr per quantity (grouped stderr: RMS of the group)."""
-    key = {"plane": {"angle": "normal", "offset": "offset"},
-           "cylinder": {"angle": "axis", "shift": "axis_position", "radius": "radius"},
-           "sphere": {"shift": "center", "radius": "radius"}}[kind]
     out = {}
     for q, v in err.items():
-        s = g.get(key[q])
+        s = g.get(STDERR_OF[kind][q])
         out[q] = abs(v) / s if s and s > 0 else math.nan
     return out
 
@@ -144,7 +143,7 @@ def run_case(robot, scene_name: str, fmt: str, seed: int, work: Path, points: bo
         row = {"scene": scene_name, "format": fmt, "seed": seed, "surface": names[j],
                "true_kind": p.kind}
         if j not in matches:
-            row.update(kind="-", found=False)
+            row.update(kind="-", found=False, fail=["not found"])
             rows.append(row)
             continue
         k, f = matches[j]
@@ -154,6 +153,10 @@ def run_case(robot, scene_name: str, fmt: str, seed: int, work: Path, points: bo
             err = surface_errors(f.model, p, pts[inl])
             row["err"] = err
             row["z"] = _z(p.kind, err, f.grouped_stderr())
+            row["fail"] = target_failures(p.kind, err, f.grouped_stderr(),
+                                          getattr(p, "radius", None))
+        else:
+            row["fail"] = [f"kind {f.kind}"]
         rows.append(row)
     # contact point errors vs the true scene (distance to the nearest true surface)
     d_all = np.min(np.stack([np.abs(residuals(p, pts, nrm)[0]) for p in prims]), axis=0)
@@ -182,15 +185,16 @@ def _fmt_row(r):
     s = f"{r['scene']:8s} {r['format']:4s} {r['surface']:12s} {r['true_kind']:8s} {ok:14s} n={r['n']:5d}"
     e, z = r.get("err", {}), r.get("z", {})
     parts = []
-    if "angle" in e:
-        parts.append(f"ang {math.degrees(e['angle']):6.2f}° (z {z['angle']:5.1f})")
+    if "tilt" in e:
+        parts.append(f"tilt {math.degrees(e['tilt']):5.2f}° (z {z['tilt']:4.1f})")
     if "offset" in e:
         parts.append(f"off {e['offset'] * 1e3:+7.2f} mm (z {z['offset']:5.1f})")
     if "shift" in e:
         parts.append(f"shift {e['shift'] * 1e3:7.2f} mm (z {z['shift']:5.1f})")
     if "radius" in e:
         parts.append(f"R {e['radius'] * 1e3:+7.2f} mm (z {z['radius']:5.1f})")
-    return s + "  " + "  ".join(parts)
+    verdict = "  MISSES " + "; ".join(r["fail"]) if r.get("fail") else ""
+    return s + "  " + "  ".join(parts) + verdict
 
 
 def main() -> None:
@@ -231,7 +235,10 @@ def main() -> None:
     n_true = sum(len(c["rows"]) for c in cases)
     n_ok = sum(1 for c in cases for r in c["rows"] if r.get("kind") == r["true_kind"])
     n_spur = sum(len(c["spurious"]) for c in cases)
-    print(f"\nsummary: {n_ok}/{n_true} surfaces found with the right kind, {n_spur} spurious; "
+    n_met = sum(1 for c in cases for r in c["rows"] if not r.get("fail"))
+    print(f"\nsummary: {n_met}/{n_true} surfaces within the accuracy targets "
+          "(surfid.sim.accuracy), "
+          f"{n_ok}/{n_true} found with the right kind, {n_spur} spurious; "
           f"|error|/stderr median {np.median(zs):.2f}, 90% {np.percentile(zs, 90):.2f}, "
           f"max {np.max(zs):.1f} (n={len(zs)}); total {time.perf_counter() - t_start:.0f} s")
     if args.json:

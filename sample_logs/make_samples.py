@@ -18,8 +18,7 @@ import numpy as np
 from surfid.io import write_log
 from surfid.robot import load_robot
 from surfid.sim import (
-    circle_trajectory,
-    hold_trajectory,
+    default_trajectory,
     load_scene,
     raster_trajectory,
     simulate_payload_sweep,
@@ -52,35 +51,30 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     robot = load_robot("irb2000")
 
-    # 1. the thesis cylinder, the whole 80 s case of Figure 30: the circle starts at
-    #    once, the PI searches 100 mm at 4 mm/s, then rides the cylinder
+    # 1. the thesis cylinder and circle (r = 150 mm, 80 s per turn), touch and go: a
+    #    guarded approach, then a lift-off into free air every 10 s of circle
     cyl = load_scene("cylinder", robot)
-    res = simulate_probing(robot, cyl, circle_trajectory(robot), rng=1)
+    res = simulate_probing(robot, cyl, default_trajectory(robot, "cylinder"), rng=1)
     _write(out, "thesis_cylinder.txt", res, robot, fmt="exc", slim=True, every=10)
 
     # 2. the thesis plane (simplan.m), 45 degrees to the tool, 200 mm away: a guarded
-    #    approach, the 45 degree reorientation, two vertical raster lines
+    #    approach, the 45 degree reorientation, two vertical raster lines (the default
+    #    raster has three lines twice as long)
     plane = load_scene("plane", robot)
     traj = raster_trajectory(robot, start_offset=(0.0, 0.0, -0.025), line_direction=(0, 0, 1),
                              step_direction=(1, 0, 0), line_length=0.05, n_lines=2,
-                             spacing=0.04, speed=0.01, lift=0.01, settle=3.0)
+                             spacing=0.04, speed=0.01, lift=0.03, settle=3.0)
     res = simulate_probing(robot, plane, traj, rng=2)
     _write(out, "thesis_plane.mat", res, robot, fmt="mat", slim=True, every=5)
 
-    # 3. the sphere, a fifth of the circle at double speed, every Exc_handler column
+    # 3. the sphere: three vertical lines 150 mm apart, every Exc_handler column
     sph = load_scene("sphere", robot)
-    traj = circle_trajectory(robot, speed=2.0, turns=0.2, wait_for_contact=True,
-                             approach_speed=0.02)
-    res = simulate_probing(robot, sph, traj, rng=3)
+    res = simulate_probing(robot, sph, default_trajectory(robot, "sphere"), rng=3)
     _write(out, "sphere.txt", res, robot, fmt="exc", slim=False, every=4)
 
-    # 4. the multi scene: across the groove's two faces and down the post
+    # 4. the multi scene: across the groove's two faces, across the post, down the post
     multi = load_scene("multi", robot)
-    traj = raster_trajectory(robot, start_offset=(0.0, 0.0, -0.04), line_direction=(0, 0, 1),
-                             step_direction=(1, 0, 0), lines=np.array([0.10, 0.30]),
-                             line_length=0.08, speed=0.008, lift=0.03, settle=1.0,
-                             transfer_speed=0.05)
-    res = simulate_probing(robot, multi, traj, rng=4)
+    res = simulate_probing(robot, multi, default_trajectory(robot, "multi"), rng=4)
     _write(out, "multi.txt", res, robot, fmt="exc", slim=True, every=10)
 
     # 5. the payload sweep of thesis 3.4 (q5 -90..+90 deg by 10 deg), for calibrate payload
@@ -89,10 +83,14 @@ def main() -> None:
 
     # 6. a Palsjo log with the 1 kHz force signal: touch the thesis plane and reorient
     #    by 45 degrees (thesis 6.1), starting 180 mm further along the tool than the
-    #    thesis start pose, so the board is 20 mm away
+    #    thesis start pose, so the board is 20 mm away; then two short lines (a single
+    #    touch fixes the plane only through the normals)
     start = np.radians([0.0, 0.0, 0.0, 90.0, 90.0, 0.0])
     near = _closer_start(robot, start, 0.18)
-    traj = hold_trajectory(robot, q_start=near, duration=5.0, approach_speed=0.02)
+    traj = raster_trajectory(robot, q_start=near, start_offset=(0.0, 0.0, 0.0),
+                             line_direction=(0, 0, 1), step_direction=(1, 0, 0),
+                             line_length=0.03, n_lines=2, spacing=0.03, speed=0.01,
+                             lift=0.03, settle=1.5, transfer_speed=0.03)
     res = simulate_probing(robot, plane, traj, rng=6)
     _write(out, "plane_touch.plog", res, robot, fmt="plog", slim=True, every=5)
 

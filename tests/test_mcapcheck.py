@@ -1,14 +1,12 @@
 """Session files pass the independent MCAP validator (Go, Foxglove's go/mcap library).
 
-The validator lives in ``/work/shared/tools/mcapcheck`` (README there); it is
-built once per test session into a temporary directory. Without a Go
-toolchain these tests are skipped with the reason shown.
+The validator lives in ``../shared/tools/mcapcheck`` (README there); the
+``mcapcheck`` fixture (``tests/conftest.py``) takes the one ``dev/setup --test``
+built or builds it once per test session.
 """
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -17,44 +15,6 @@ import pytest
 
 from surfid.session import Note, ProbeLog
 from surfid.session_file import write_session
-
-SOURCE = Path(os.environ.get("MCAPCHECK_SRC", "/work/shared/tools/mcapcheck"))
-
-
-def _go() -> str | None:
-    found = shutil.which("go")
-    if found:
-        return found
-    fallback = Path("/usr/local/go/bin/go")
-    return str(fallback) if fallback.is_file() else None
-
-
-@pytest.fixture(scope="session")
-def mcapcheck(tmp_path_factory) -> Path:
-    go = _go()
-    if go is None:
-        pytest.skip(
-            "Go toolchain not found (neither `go` on PATH nor /usr/local/go/bin/go): "
-            "cannot build the mcapcheck validator"
-        )
-    if not (SOURCE / "main.go").is_file():
-        pytest.skip(f"mcapcheck source not found at {SOURCE}")
-    out = tmp_path_factory.mktemp("mcapcheck") / "mcapcheck"
-    env = {**os.environ, "GOFLAGS": "-mod=mod"}
-    env.setdefault("GOCACHE", str(Path.home() / ".cache" / "go-build"))
-    proc = subprocess.run(
-        [go, "build", "-o", str(out), "."],
-        cwd=SOURCE,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
-    if proc.returncode != 0:
-        pytest.fail(f"building mcapcheck failed:\n{proc.stdout}\n{proc.stderr}")
-    return out
-
 
 def _check(tool: Path, *files: Path) -> str:
     proc = subprocess.run(

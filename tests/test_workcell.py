@@ -288,7 +288,7 @@ def test_cell_toml_round_trip(frames, tmp_path):
 
 
 def test_ros2_yaml_and_launch(frames):
-    yaml = pytest.importorskip("yaml")
+    import yaml
     doc = yaml.safe_load(ros2_static_yaml(frames))
     entries = doc["static_transforms"]
     assert [e["child_frame"] for e in entries] == ["white_board", "ball"]

@@ -3,8 +3,11 @@
 The JR3 offset wanders with temperature during a session. In free air the
 gravity-compensated wrench (:func:`surfid.wrench.compensate_gravity`) should be
 zero; whatever remains is the offset. :func:`estimate_bias_drift` takes the
-median of the compensated wrench over every free-air stretch (before, between
-and after contacts; long stretches in chunks), interpolates it smoothly across
+10 %-trimmed mean of the compensated wrench over every free-air stretch
+(before, between and after contacts; long stretches in chunks): nearly as
+efficient as the mean for the sensor's Gaussian noise (the median needs 1.6
+times the samples for the same precision) and robust to spikes. It
+interpolates the knots smoothly across
 the contacts (PCHIP, or linear; constant before the first and after the last
 knot) and reports the drift size. :func:`remove_bias_drift` subtracts it from
 a :class:`~surfid.session.ProbeLog` and records a provenance
@@ -33,6 +36,10 @@ from surfid.robot.model import Payload, RobotModel
 from surfid.session import Note, ProbeLog
 from surfid.wrench import WRENCH_LABELS, compensate_gravity
 
+KNOT_TRIM = 0.1
+"""Fraction cut from each end of a free-air chunk's sorted values before
+averaging (per component) for a bias knot."""
+
 Interpolation = Literal["pchip", "linear"]
 
 
@@ -43,7 +50,7 @@ class BiasDrift:
     Attributes
     ----------
     knot_times : ndarray, shape (k,)
-        Times [s] of the per-chunk medians.
+        Times [s] of the per-chunk trimmed means.
     knots : ndarray, shape (k, 6)
         Offset [N, N·m] in S at the knots.
     stretches : tuple of (float, float)
@@ -105,7 +112,7 @@ class BiasDrift:
             step="wrench",
             message=(
                 f"sensor bias drift removed ({self.method} through {self.knots.shape[0]} "
-                f"free-air medians in {len(self.stretches)} stretches): drift (max-min) "
+                f"free-air means in {len(self.stretches)} stretches): drift (max-min) "
                 f"force [{f}] N, torque [{m}] N*m"
             ),
             count=self.n_free + self.n_contact,
@@ -257,6 +264,8 @@ def estimate_bias_drift(
 
 
 def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
+    from scipy.stats import trim_mean
+
     times, values, spans = [], [], []
     for a, b in stretches(t, free):
         dur = t[b - 1] - t[a]
@@ -268,7 +277,7 @@ def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
         for lo, hi in zip(edges[:-1], edges[1:], strict=True):
             if hi > lo:
                 times.append(float(np.mean(t[lo:hi])))
-                values.append(np.median(comp[lo:hi], axis=0))
+                values.append(trim_mean(comp[lo:hi], KNOT_TRIM, axis=0))
     if not times:
         raise CalibrationError(
             f"no free-air stretch of at least {min_duration:g} s found "

@@ -47,6 +47,13 @@ while the force noise that enters through the spring compression (1 N is
 2.9 mm) is broadband; 1 Hz keeps the path and removes most of that noise
 from the velocity."""
 
+MOTION_CUTOFF_HZ = 4.0
+"""Cut-off [Hz] of the smoothing differentiator on the tool's own motion (the
+unloaded ball centre from the joints), which carries almost no noise: a sweep
+that starts after a dwell, or the ball rolling while the controller turns the
+tool, must not be smeared over a second around it (the friction they cause
+acts along the motion of that moment)."""
+
 DEFAULT_SPEED_SCALE = 2e-3
 """Speed [m/s] at which the friction-direction weight is 1/2. The thesis'
 circle runs at about 12 mm/s (weight 0.97); below a few mm/s the contact may
@@ -405,7 +412,9 @@ def contact_geometry(
         Remove the force component along the sliding velocity before taking
         the force direction.
     velocity_cutoff : float
-        Low-pass cut-off [Hz] of the ball-centre path for the velocity.
+        Low-pass cut-off [Hz] of the smoothing differentiator on the spring
+        compression's part of the ball-centre velocity (the tool's own motion
+        from the joints is smoothed at :data:`MOTION_CUTOFF_HZ`).
     speed_scale : float
         Speed [m/s] at which the friction-direction weight is 1/2.
     force_scale : float
@@ -442,7 +451,7 @@ def contact_geometry(
 
     The weights are ``w_f = f² / (f² + force_scale²)`` with ``f = max(-Fz, 0)``,
     times, for samples using the friction-corrected force estimate,
-    ``w_v = s² / (s² + speed_scale²)`` with ``s`` the speed.
+    ``w_v = s² / (s² + speed_scale²)`` with ``s`` the speed across the force.
 
     Examples
     --------
@@ -504,18 +513,36 @@ def contact_geometry(
     allowed = ok & (normal_force > 0) if mask is None else ok & _mask(mask, n)
     # differentiate within contact stretches only: a window reaching into the
     # approach or the lift-off would give the velocity a normal component
-    velocity = tip_velocity(t, centers_true, cutoff=velocity_cutoff, valid=allowed,
-                            max_gap=max_gap)
+    # the ball centre's velocity in two parts: the tool's motion from the joints
+    # (little noise: smoothed at MOTION_CUTOFF_HZ, so a sweep's start and a
+    # reorientation show up where they happen) and the spring compression's
+    # change from the force (noisy: smoothed at velocity_cutoff)
+    velocity = tip_velocity(t, free_base, cutoff=max(MOTION_CUTOFF_HZ, velocity_cutoff),
+                            valid=allowed, max_gap=max_gap)
+    if compensate_spring:
+        velocity -= tip_velocity(t, np.nan_to_num(compression)[:, None] * push_base + nan3,
+                                 cutoff=velocity_cutoff, valid=allowed, max_gap=max_gap)
     speed = np.linalg.norm(velocity, axis=1)
     corrected = force_base
-    s = np.nan_to_num(speed)
-    sliding = s >= speed_scale
+    # sliding happens in the tangent plane: a velocity mostly along the force
+    # (within the friction cone, atan(mu), of the normal) is the spring and the
+    # joints settling after a touch-down, not sliding (1 N of force change is
+    # 2.9 mm of compression; the smoothed velocity also reaches half a window
+    # into each contact's ends). Sliding needs speed_scale across the force.
+    vel = np.nan_to_num(velocity)
+    f_dir = np.nan_to_num(_normalize(np.where(np.isfinite(force_base), force_base, 0.0),
+                                     _TINY_FORCE))
+    along = np.abs(_rowdot(vel, f_dir))
+    s = np.linalg.norm(vel - _rowdot(vel, f_dir)[:, None] * f_dir, axis=1)
+    # sliding: fast enough across the force, and the velocity in the tangent
+    # plane up to the friction tilt (the force leans by atan(mu) from the
+    # normal, so a sliding velocity leans by as much from the plane normal to
+    # the force; max_disagreement bounds that tilt, as below)
+    sliding = (s >= speed_scale) & (along <= s * math.tan(max_disagreement))
     if remove_friction:
-        # friction acts along the sliding direction (the smoothed velocity).
-        # When sticking (below speed_scale) that direction is unknown (the
-        # velocity is mostly the compression noise along the normal: 1 N of
-        # force noise is 2.9 mm of travel) and the raw force, inside the
-        # friction cone (atan(mu) of the normal), is kept: removing a force
+        # friction acts along the sliding direction (the smoothed velocity,
+        # tangent to the surface). When sticking that direction is unknown and
+        # the raw force, inside the friction cone, is kept: removing a force
         # component along a noise direction gave normals 20-70° off.
         u = np.nan_to_num(_normalize(velocity, _TINY_SPEED)) * sliding[:, None]
         corrected = force_base - _rowdot(force_base, u)[:, None] * u

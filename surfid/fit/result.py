@@ -358,6 +358,10 @@ def uncertainty(
     if np.any(ok):
         sub = hi[np.ix_(ok, ok)]
         cov[np.ix_(ok, ok)] = sub @ meat[np.ix_(ok, ok)] @ sub
+    # a negative variance is round-off of a (nearly) singular H: not determined
+    neg = np.flatnonzero(~(np.diag(cov) >= 0.0))
+    cov[neg, :] = np.inf
+    cov[:, neg] = np.inf
     # coverage diagnostics on the effective information (noise as estimated)
     info = eq.h_d / max(vd, 1e-300) + eq.h_n / max(vn, 1e-300)
     var = np.diag(_inverse(info))

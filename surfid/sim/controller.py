@@ -109,6 +109,7 @@ class ScalarArm:
     Examples
     --------
     >>> from surfid.robot import load_robot
+    >>> from surfid.sim.trajectory import THESIS_START
     >>> arm = ScalarArm(load_robot("irb2000"))
     >>> x, y, z, o = arm.sensor_pose(THESIS_START)
     >>> [round(v * 1000, 6) + 0.0 for v in o], [round(v, 9) + 0.0 for v in z]

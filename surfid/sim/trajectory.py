@@ -138,7 +138,9 @@ def _poses(rot: NDArray[np.float64], pos: NDArray[np.float64]) -> NDArray[np.flo
 
 
 def hold_trajectory(robot: RobotModel, *, q_start: ArrayLike = THESIS_START,
-                    duration: float = 10.0, approach_speed: float = 0.0) -> Trajectory:
+                    duration: float = 10.0, approach_speed: float = 0.0,
+                    final_pause: float = 0.0, lift: float = 0.030,
+                    lift_time: float = 1.0) -> Trajectory:
     """Stay at the start pose with force control on (thesis 6.1: search and reorient).
 
     Parameters
@@ -147,17 +149,36 @@ def hold_trajectory(robot: RobotModel, *, q_start: ArrayLike = THESIS_START,
         [s] after contact (the trajectory waits for contact first).
     approach_speed : float
         Guarded approach speed [m/s] (0: the thesis' PI search).
+    final_pause : float
+        If positive: at the end, switch force control off, lift off by
+        ``lift`` [m] along the (reoriented) tool axis in ``lift_time`` [s]
+        and stay this long [s] in free air, so the sensor offset is measured
+        after the contact too. 0: end in contact (the thesis).
     """
     h = robot.dynamics.sample_time
     m = int(round(duration / h)) + 1
     t0 = _start_pose(robot, q_start)
-    wait = np.zeros(m, bool)
+    pos = np.broadcast_to(t0[:3, 3], (m, 3))
+    force = np.ones(m, bool)
+    if final_pause > 0:
+        if not (lift > 0 and lift_time > 0):
+            raise ValueError("hold: lift and lift_time must be positive")
+        n_up, n_pause = max(1, int(round(lift_time / h))), int(round(final_pause / h))
+        up = t0[:3, 3] - lift * _smooth(n_up)[:, None] * t0[:3, 2]
+        pos = np.concatenate([pos, up, np.broadcast_to(up[-1], (n_pause, 3))])
+        force = np.concatenate([force, np.zeros(n_up + n_pause, bool)])
+    wait = np.zeros(pos.shape[0], bool)
     wait[0] = True
-    return Trajectory(name="hold", h=h, tcp2base=np.broadcast_to(t0, (m, 4, 4)),
-                      force_control=np.ones(m, bool), wait=wait,
-                      q_start=np.asarray(q_start, float), approach_speed=approach_speed,
-                      meta={"kind": "hold", "duration": duration,
-                            "approach_speed": approach_speed})
+    meta = {"kind": "hold", "duration": duration, "approach_speed": approach_speed}
+    if final_pause > 0:
+        meta.update(final_pause=final_pause, lift=lift, lift_time=lift_time)
+    return Trajectory(name="hold", h=h,
+                      tcp2base=_poses(np.broadcast_to(t0[:3, :3], (pos.shape[0], 3, 3)), pos),
+                      force_control=force, wait=wait, q_start=np.asarray(q_start, float),
+                      approach_speed=approach_speed,
+                      # a constant pose has no increments to turn; the lift-off follows
+                      # the reoriented tool
+                      overlay="tool" if final_pause > 0 else "base", meta=meta)
 
 
 def circle_trajectory(
@@ -322,7 +343,7 @@ def raster_trajectory(
     start_offset: ArrayLike = (0.0, 0.0, -0.05),
     line_direction: ArrayLike = (0.0, 0.0, 1.0),
     step_direction: ArrayLike = (-1.0, 0.0, 0.0),
-    line_length: float = 0.10,
+    line_length: float | ArrayLike = 0.10,
     lines: ArrayLike | None = None,
     line_directions: ArrayLike | None = None,
     n_lines: int = 3,
@@ -351,8 +372,8 @@ def raster_trajectory(
         Start of the first line relative to the start TCP [m].
     line_direction, step_direction : array-like, shape (3,)
         Sweep and step directions (base axes).
-    line_length : float
-        [m].
+    line_length : float or array-like of float
+        [m]; one for all lines or one per line.
     lines : array-like of float, optional
         Offsets of the lines along ``step_direction`` [m]; default
         ``spacing * arange(n_lines)``.
@@ -393,7 +414,12 @@ def raster_trajectory(
 
     ld, sd = tangent(line_direction, "line_direction"), tangent(step_direction, "step_direction")
     offs = spacing * np.arange(n_lines) if lines is None else np.asarray(lines, float).reshape(-1)
-    if offs.size < 1 or not (line_length > 0 and speed > 0 and transfer_speed > 0):
+    try:
+        lengths = np.broadcast_to(np.asarray(line_length, dtype=np.float64), offs.shape)
+    except ValueError:
+        raise ValueError(f"line_length: expected one length or one per line ({offs.size}), "
+                         f"got {np.shape(line_length)}") from None
+    if offs.size < 1 or not (np.all(lengths > 0) and speed > 0 and transfer_speed > 0):
         raise ValueError("raster: need at least one line and positive lengths and speeds")
     if line_directions is None:
         dirs = [ld * (1.0 if i % 2 == 0 else -1.0) for i in range(offs.size)]
@@ -430,8 +456,8 @@ def raster_trajectory(
         move(first, np.linalg.norm(first - p) / transfer_speed, False)
     for i, off in enumerate(offs):
         dwell(settle, True, wait_first=True)
-        end = p + line_length * dirs[i]
-        move(end, line_length / speed, True)
+        end = p + lengths[i] * dirs[i]
+        move(end, lengths[i] / speed, True)
         if i + 1 < len(offs):
             move(p - lift * z0, lift_time, False)
             nxt = p + (offs[i + 1] - off) * sd
@@ -448,7 +474,9 @@ def raster_trajectory(
         meta={"kind": "raster", "start_offset": list(map(float, start_offset)),
               "line_direction": ld.tolist(), "step_direction": sd.tolist(),
               "line_directions": [d.tolist() for d in dirs],
-              "line_length": line_length, "lines": offs.tolist(), "speed": speed,
+              "line_length": (float(lengths[0]) if np.ndim(line_length) == 0
+                              else lengths.tolist()),
+              "lines": offs.tolist(), "speed": speed,
               "lift": lift, "lift_time": lift_time, "transfer_speed": transfer_speed,
               "settle": settle, "approach_speed": approach_speed,
               "final_pause": final_pause},
@@ -603,7 +631,8 @@ def default_trajectory(robot: RobotModel, scene_name: str, *, kind: str | None =
         raise ValueError(f"kind: expected circle, touch-and-go, raster or hold, got {kind!r}")
     if scene_name == "multi":
         # up across the groove's two faces (and the concave edge) at x = 100 mm,
-        # then across the post at the top and down along it from its crest
+        # then across the post near its top (x = 300 to 380 mm, up to its crest at
+        # 375 mm) and down along it at the crest
         return raster_trajectory(
             robot, start_offset=(0.0, 0.0, -0.04), line_direction=(0.0, 0.0, 1.0),
             step_direction=(1.0, 0.0, 0.0), lines=np.array([0.10, 0.30, 0.30]),

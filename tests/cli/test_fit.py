@@ -30,7 +30,7 @@ def json_run(plane_log, tmp_path_factory):
 
 
 def test_json_output_validates_against_the_docs_schema(json_run, repo_dir):
-    jsonschema = pytest.importorskip("jsonschema")
+    import jsonschema
     res, out = json_run
     assert res.exit_code == 0, res.output
     report = json.loads(res.output)

@@ -176,8 +176,10 @@ def test_friction_removed_on_a_plane_with_the_thesis_controller(robot):
     auto = contact_geometry(robot, t, q, w)
     assert auto.estimator == "auto" and auto.use_force.all()
     assert_allclose(auto.normals_base, geo.normals_force, atol=1e-12)
-    # weights: force 4 N -> 16 / (16 + 4); speed 10 mm/s -> 100 / (100 + 4)
-    assert_allclose(auto.weights, 0.8 * 100 / 104, rtol=1e-6)
+    # weights: force 4 N -> 16 / (16 + 4); the sliding speed counts across the force,
+    # which is tilted by atan(mu) from the normal: 10 mm/s cos(atan mu) -> s^2 / (s^2 + 4)
+    s2 = (10.0 * math.cos(math.atan(mu))) ** 2
+    assert_allclose(auto.weights, 0.8 * s2 / (s2 + 4.0), rtol=1e-6)
 
 
 def test_friction_removed_with_the_tool_normal_to_the_plane(robot):
@@ -189,6 +191,27 @@ def test_friction_removed_with_the_tool_normal_to_the_plane(robot):
     assert_allclose(angle(raw.normals_force, normal), math.degrees(math.atan(mu)), atol=1e-5)
     assert_allclose(angle(geo.normals_tool, normal), 0.0, atol=1e-5)
     assert_allclose(geo.points_base @ normal, offset, atol=1e-9)
+
+
+def test_breathing_is_no_sliding(robot):
+    # a ball at rest, friction sticking inside its cone, and a slow force error along
+    # the tool (1 N at 0.5 Hz, below the velocity smoothing): the compression estimate,
+    # 2.9 mm per N, breathes with it, so the ball centre computed from the joints and
+    # the compression moves along the force at up to 9 mm/s. That is no sliding direction: the raw force must be kept (removing
+    # its component along that velocity leaves the friction as the "normal")
+    n = 400
+    t = np.arange(n) * DT
+    normal = unit([0.0, -1.0, 0.0])
+    f_base = np.tile(4.0 * normal + 0.3 * unit([1.0, 0.0, 0.0]), (n, 1))
+    centers = np.tile([0.85, 0.31, 1.585], (n, 1))
+    q, wrench, _ = session(robot, centers, np.tile(-normal, (n, 1)), f_base)
+    wrench[:, 2] += 1.0 * np.sin(2 * np.pi * 0.5 * t)
+    geo = contact_geometry(robot, t, q, wrench, estimator="force")
+    raw = unit(np.einsum("nij,nj->ni", forward_kinematics(robot, q, "sensor")[:, :3, :3],
+                         wrench[:, :3]))
+    assert np.median(geo.speed) > 5 * MM  # the breathing the velocity sees
+    assert_allclose(angle(geo.normals_force, raw), 0.0, atol=1e-4)
+    assert angle(geo.normals_force, normal).max() < math.degrees(math.atan(0.3 / 3.0))
 
 
 def test_auto_falls_back_to_the_tool_axis(robot):

@@ -27,11 +27,11 @@ import pytest
 
 from surfid.contact import contact_geometry, filtered_contact_wrench, segment_contacts
 
-sim_scene = pytest.importorskip("surfid.sim.scene")
-sim_controller = pytest.importorskip("surfid.sim.controller")
-sim_simulate = pytest.importorskip("surfid.sim.simulate")
-sim_sensor = pytest.importorskip("surfid.sim.sensor")
-fit = pytest.importorskip("surfid.fit")
+from surfid import fit
+from surfid.sim import scene as sim_scene
+from surfid.sim import sensor as sim_sensor
+from surfid.sim import simulate as sim_simulate
+from surfid.sim import trajectory as sim_trajectory
 
 CIRCLE_RADIUS = 0.150  # thesis 6.2: circle of radius 150 mm ...
 CIRCLE_PERIOD = 80.0  # ... in 80 s
@@ -44,7 +44,7 @@ def drum_circle(robot, cylinder):
     """Cartesian feed-forward: the thesis circle wrapped onto the drum, tool normal to it."""
     from surfid.robot import forward_kinematics, solve_ik
 
-    q0 = np.array(sim_controller.THESIS_START)
+    q0 = np.array(sim_trajectory.THESIS_START)
     start = forward_kinematics(robot, q0, "tcp")
     start[1, 3] += 0.100 - APPROACH_GAP  # along the tool (base +y) towards the surface
     q_start = solve_ik(robot, start, "tcp", seed=q0)
@@ -60,7 +60,7 @@ def drum_circle(robot, cylinder):
     rotvecs[1:, 0] = -phi  # keep the tool axis (+y at the start) pointing at the axis
     wait = np.zeros(t.size, bool)
     wait[0] = True
-    return sim_controller.cartesian_trajectory(
+    return sim_trajectory.cartesian_trajectory(
         robot, t, pos, rotvecs=rotvecs, q_start=q_start, force_control=True, wait=wait
     )
 

@@ -37,7 +37,7 @@ return [n, h, c.width, c.height];
 
 @pytest.fixture(scope="module")
 def browser():
-    selenium = pytest.importorskip("selenium")
+    import selenium
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 

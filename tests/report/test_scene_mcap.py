@@ -2,31 +2,11 @@
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-GO = shutil.which("go") or ("/usr/local/go/bin/go" if Path("/usr/local/go/bin/go").exists() else None)
-
-
-@pytest.fixture(scope="session")
-def mcapcheck(repo_dir, tmp_path_factory):
-    src = repo_dir.parent / "shared" / "tools" / "mcapcheck"
-    if not src.is_dir():
-        pytest.skip(f"mcapcheck sources not found at {src}")
-    if GO is None:
-        pytest.skip("go is not installed: cannot build the mcapcheck validator")
-    exe = tmp_path_factory.mktemp("mcapcheck") / "mcapcheck"
-    proc = subprocess.run([GO, "build", "-o", str(exe), "."], cwd=src, capture_output=True,
-                          text=True, env={**__import__("os").environ, "GOFLAGS": "-mod=mod"},
-                          timeout=300)
-    if proc.returncode != 0:
-        pytest.fail(f"building mcapcheck failed:\n{proc.stderr}")
-    return exe
-
 
 def _messages(path):
     from rosbags.highlevel import AnyReader
@@ -50,7 +30,6 @@ def test_mcapcheck_accepts_the_scene(which, request, mcapcheck):
 
 
 def test_rosbags_reads_topics_and_types(fitted):
-    pytest.importorskip("rosbags")
     result, report, _ = fitted
     conns, msgs = _messages(result.outdir / "scene.mcap")
     assert {t: c.msgtype for t, c in conns.items()} == {
@@ -101,7 +80,6 @@ def test_rosbags_reads_topics_and_types(fitted):
 
 
 def test_sphere_has_a_sphere_marker(fitted_sphere):
-    pytest.importorskip("rosbags")
     result, report, _ = fitted_sphere
     _, msgs = _messages(result.outdir / "scene.mcap")
     spheres = [m for m in msgs["/surfaces"][0].markers if m.type == 2]
@@ -114,7 +92,6 @@ def test_sphere_has_a_sphere_marker(fitted_sphere):
 
 def test_schemas_match_ros2_humble_definitions():
     """Our hand-written ros2msg texts have the fields of ROS 2 Humble's messages."""
-    rosbags = pytest.importorskip("rosbags.typesys")
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
     from surfid.report.scene_mcap import SCHEMAS
@@ -131,4 +108,3 @@ def test_schemas_match_ros2_humble_definitions():
         for typename, (_, fields) in ours.items():
             want = humble.fielddefs[typename][1]
             assert [f[0] for f in fields] == [f[0] for f in want], typename
-    del rosbags

@@ -18,7 +18,7 @@ from surfid.report.schema import (
     validate_report,
 )
 
-jsonschema = pytest.importorskip("jsonschema")
+import jsonschema  # noqa: E402  (the test extra)
 
 
 def test_docs_schema_file_is_the_schema(repo_dir):

@@ -120,7 +120,7 @@ def test_raster_trajectory_structure(robot):
 def test_raster_line_directions(robot):
     # across and then down: each line starts where the transfer ends
     traj = raster_trajectory(robot, start_offset=(0, 0, 0), lines=[0.0, 0.05],
-                             line_directions=[(1, 0, 0), (0, 0, -1)], line_length=0.04,
+                             line_directions=[(1, 0, 0), (0, 0, -1)], line_length=[0.04, 0.04],
                              step_direction=(1, 0, 0), lift=0.03, final_pause=0.0)
     p = traj.tcp2base[:, :3, 3] - traj.tcp2base[0, :3, 3]
     on = traj.force_control
@@ -130,6 +130,18 @@ def test_raster_line_directions(robot):
                                atol=1e-12)
     with pytest.raises(ValueError, match=r"line_directions: expected shape \(2, 3\)"):
         raster_trajectory(robot, lines=[0.0, 0.05], line_directions=[(1, 0, 0)])
+    # one length per line
+    short = raster_trajectory(robot, start_offset=(0, 0, 0), lines=[0.0, 0.05],
+                              line_directions=[(1, 0, 0), (0, 0, -1)],
+                              line_length=[0.04, 0.02], step_direction=(1, 0, 0), lift=0.03,
+                              final_pause=0.0)
+    p = short.tcp2base[:, :3, 3] - short.tcp2base[0, :3, 3]
+    np.testing.assert_allclose(p[-1] - p[len(short.force_control) // 2
+                                         + np.flatnonzero(short.force_control[
+                                             len(short.force_control) // 2:])[0]],
+                               [0.0, 0.0, -0.02], atol=1e-12)
+    with pytest.raises(ValueError, match="line_length: expected one length or one per line"):
+        raster_trajectory(robot, lines=[0.0, 0.05], line_length=[0.04, 0.02, 0.01])
 
 
 def test_circle_touch_and_go(robot):
