@@ -1,10 +1,11 @@
-"""End-to-end wall time of ``surfid fit`` on an 80 s session, imports included.
+"""End-to-end wall time of ``surfid fit`` on a bundled session, imports included.
 
     .venv/bin/python benchmarks/bench_fit_e2e.py [LOG] [--repeat R] [--keep DIR]
 
-LOG defaults to the bundled ``sample_logs/thesis_cylinder.*`` if present; otherwise
-the thesis cylinder session (80 s circle, 200 Hz) is simulated into a temporary
-folder first (not timed). Each repetition runs ``surfid fit LOG -o OUT`` as a
+LOG defaults to the bundled ``sample_logs/thesis_cylinder.*`` if present (the 80 s
+thesis circle with a lift-off every 10 s: 112 s, 22 417 samples at 200 Hz);
+otherwise an 80 s thesis circle session is simulated into a temporary folder first
+(not timed). Each repetition runs ``surfid fit LOG -o OUT`` as a
 subprocess (so interpreter start-up and every import count) and prints the wall
 time; the per-step times come from the report's ``timing_s``. Target: < 5 s.
 """

@@ -380,7 +380,7 @@ def analyse_logs(
     force_base = np.concatenate(fbase)
     point_rot = np.concatenate(rots) if rots else np.zeros((0, 3, 3))
     point_use_force = np.concatenate(ufs) if ufs else np.zeros(0, bool)
-    point_bias_sigma = np.concatenate(bsig) if bsig else np.zeros((0, 4))
+    point_bias_sigma = np.concatenate(bsig) if bsig else np.zeros((0, 5))
     n_samples = int(sum(log.n for _, log, *_ in per_run))
     if points.shape[0] == 0:
         fmax = max((float(np.nanmax(s.normal_force)) for *_, s, _ in per_run
@@ -489,11 +489,17 @@ def analyse_logs(
 
 
 BIAS_DRIFT_RATE = 0.04
-"""Random-walk density [N/sqrt(s)] of the sensor-offset drift assumed between
-and beyond the free-air knots (0.16 N after 16 s, 0.25 N after 40 s): the
-JR3's slow temperature drift, as the simulator models it (0.5 N over a 300 s
-correlation time). The offset in contact is not observable, so its
-uncertainty enters the reported standard errors (:func:`_add_bias_covariance`)."""
+"""Prior random-walk density [N/sqrt(s)] of the sensor-offset drift between and
+beyond the free-air knots (0.16 N after 16 s, 0.25 N after 40 s): a rough
+JR3 temperature drift (0.5 N over a few minutes, as the simulator's default
+process would give without its thermal lag). Each run's own knots refine it
+(:func:`surfid.calibration.bias.estimate_drift_rate`; the prior weighs as
+:data:`BIAS_PRIOR_KNOTS` interior knots). The offset in contact is not
+observable, so its uncertainty enters the reported standard errors
+(:func:`_add_bias_covariance`)."""
+
+BIAS_PRIOR_KNOTS = 2.0
+"""Weight of :data:`BIAS_DRIFT_RATE` against a run's own knots, in knots."""
 
 
 def _sensor_rotations(robot, q) -> np.ndarray:
@@ -518,25 +524,36 @@ def _free_noise(comp: np.ndarray, free) -> np.ndarray | None:
 
 
 def _bias_terms(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
-    """Knot noise [N] per force axis of S and the age [s] of the offset estimate at t.
+    """Knot noise [N] per force axis of S, the age [s] of the offset estimate at t
+    and the squared drift rate [N²/s] of the run.
 
-    Returns shape (n, 4): the standard uncertainty of the offset at the knots
-    (1.25 sigma / sqrt(samples per knot), the noise of a median) and the
-    drift "age": the time to the nearest knot (a Brownian-bridge equivalent
-    ``d1 d2 / (d1 + d2)`` between two knots). Without an estimate, no knot
-    noise and the age is the time since the start of the run (the sensor was
-    zeroed at the reset pose before it).
+    Returns shape (n, 5): the standard uncertainty of the offset at the knots
+    (:data:`~surfid.calibration.bias.KNOT_NOISE_FACTOR` sigma / sqrt(samples
+    per knot), the noise of a trimmed mean); the drift "age": the time to the
+    nearest knot (a Brownian-bridge equivalent ``d1 d2 / (d1 + d2)`` between
+    two knots); and the random-walk rate squared, estimated from how well the
+    run's knots predict each other with :data:`BIAS_DRIFT_RATE` as the prior
+    (:func:`~surfid.calibration.bias.estimate_drift_rate`). Without an
+    estimate, no knot noise, the age is the time since the start of the run
+    (the sensor was zeroed at the reset pose before it) and the rate the prior.
     """
+    from surfid.calibration.bias import KNOT_NOISE_FACTOR, estimate_drift_rate
+
     t = np.asarray(t, float)
     bias, noise = entry if entry is not None else (None, None)
-    out = np.zeros((t.size, 4))
+    out = np.zeros((t.size, 5))
+    out[:, 4] = BIAS_DRIFT_RATE**2
     if bias is None:
         out[:, 3] = np.maximum(t - float(np.nanmin(log.t)), 0.0)
         return out
     kt = np.asarray(bias.knot_times, float)
     per_knot = max(bias.n_free / max(kt.size, 1), 1.0)
     noise = np.zeros(3) if noise is None else np.asarray(noise, float)
-    out[:, :3] = 1.2533 * noise / math.sqrt(per_knot)
+    knot_sigma = KNOT_NOISE_FACTOR * noise / math.sqrt(per_knot)
+    out[:, :3] = knot_sigma
+    rate = estimate_drift_rate(kt, np.asarray(bias.knots, float)[:, :3], knot_sigma,
+                               prior=BIAS_DRIFT_RATE, prior_knots=BIAS_PRIOR_KNOTS)
+    out[:, 4] = rate**2
     pos = np.searchsorted(kt, t)
     before = np.where(pos > 0, t - kt[np.maximum(pos - 1, 0)], np.inf)
     after = np.where(pos < kt.size, kt[np.minimum(pos, kt.size - 1)] - t, np.inf)
@@ -549,10 +566,10 @@ def _bias_terms(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
 
 def _bias_sigma(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
     """Standard uncertainty [N] of the sensor offset (force axes of S) at times t:
-    the knot noise and a random walk of :data:`BIAS_DRIFT_RATE` over the age
+    the knot noise and a random walk of the run's drift rate over the age
     (:func:`_bias_terms`)."""
     terms = _bias_terms(log, entry, t)
-    return np.sqrt(terms[:, :3] ** 2 + BIAS_DRIFT_RATE**2 * terms[:, 3:4])
+    return np.sqrt(terms[:, :3] ** 2 + terms[:, 4:5] * terms[:, 3:4])
 
 
 BIAS_BLOCKS = 6
@@ -581,7 +598,7 @@ def _bias_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
         return None
     k = robot.tool.spring_constant
     tip = robot.tool.tip_radius
-    q = BIAS_DRIFT_RATE**2
+    q = float(np.average(terms[:, 4], weights=w)) if terms.shape[1] > 4 else BIAS_DRIFT_RATE**2
     frame = np.asarray(frame)
 
     def solve(xx, nn):

@@ -51,7 +51,7 @@ def test_free_air_excludes_a_lift_shorter_than_the_compression(plane_raster, rob
 
 
 def test_bias_sigma_grows_as_a_random_walk_away_from_the_knots():
-    from surfid.calibration.bias import BiasDrift
+    from surfid.calibration.bias import KNOT_NOISE_FACTOR, BiasDrift
 
     log = ProbeLog(t=np.arange(0, 50, 0.5), q=np.zeros((100, 6)), wrench=np.zeros((100, 6)))
     bias = BiasDrift(knot_times=np.array([10.0, 20.0]), knots=np.zeros((2, 6)),
@@ -59,8 +59,8 @@ def test_bias_sigma_grows_as_a_random_walk_away_from_the_knots():
     noise = np.array([0.7, 0.7, 0.7])
     t = np.array([10.0, 15.0, 30.0])
     s = _bias_sigma(log, (bias, noise), t)
-    var_knot = (1.2533 * 0.7) ** 2 / 100  # 200 free samples, 2 knots
-    q = BIAS_DRIFT_RATE**2
+    var_knot = (KNOT_NOISE_FACTOR * 0.7) ** 2 / 100  # 200 free samples, 2 knots
+    q = BIAS_DRIFT_RATE**2  # two knots: no interior knot, the prior rate
     # at a knot; mid-way between two knots (Brownian bridge 5 * 5 / 10); 10 s beyond
     np.testing.assert_allclose(s[:, 0], np.sqrt(var_knot + q * np.array([0.0, 2.5, 10.0])))
     # without an estimate: the drift since the start of the run

@@ -40,6 +40,81 @@ KNOT_TRIM = 0.1
 """Fraction cut from each end of a free-air chunk's sorted values before
 averaging (per component) for a bias knot."""
 
+KNOT_NOISE_FACTOR = 1.03
+"""Standard error of a knot in units of sigma / sqrt(samples): the 10 %-trimmed
+mean of Gaussian noise has an asymptotic efficiency of about 0.94 against the
+mean, so 1 / sqrt(0.94) (the median's factor is sqrt(pi / 2) = 1.25)."""
+
+
+def estimate_drift_rate(knot_times: ArrayLike, knots: ArrayLike, knot_sigma: ArrayLike, *,
+                        prior: float, prior_knots: float = 2.0) -> float:
+    """Random-walk rate [N/sqrt(s)] of the offset drift, from how well knots predict each other.
+
+    Each interior knot is predicted by the straight line through its two
+    neighbours. For an offset that is a random walk of rate ``r`` seen
+    through knots with independent errors ``s_i``, the prediction error
+    ``e_i`` of knot i (gaps ``d1``, ``d2`` to its neighbours) has variance
+    ``r² d1 d2 / (d1 + d2) + s_i² + (d2² s_{i-1}² + d1² s_{i+1}²) / (d1 + d2)²``
+    (the Brownian bridge plus the noise of the three knots). The moment
+    estimate pools every interior knot and force axis; the ``prior`` rate
+    counts as ``prior_knots`` interior knots, so a short session leans on it
+    and a long one on its own data. A smooth drift (a thermal one) is
+    predicted almost exactly and gives a rate near zero.
+
+    Parameters
+    ----------
+    knot_times : array-like, shape (k,)
+        [s], increasing.
+    knots : array-like, shape (k, c)
+        Offsets at the knots [N] (the force axes).
+    knot_sigma : array-like, shape (c,) or (k, c)
+        Standard error of each knot [N].
+    prior : float
+        Rate assumed without data [N/sqrt(s)].
+    prior_knots : float
+        Weight of the prior, in interior knots.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    A steady drift is predicted exactly; only the prior's two pseudo-knots,
+    against the data's eight, remain: 0.04 sqrt(2 / 10).
+
+    >>> t = np.arange(0.0, 100.0, 10.0)
+    >>> line = np.outer(t, [0.01, 0.0, -0.005])
+    >>> round(estimate_drift_rate(t, line, [0.0, 0.0, 0.0], prior=0.04, prior_knots=2.0), 4)
+    0.0179
+    """
+    kt = np.asarray(knot_times, dtype=np.float64)
+    kv = np.asarray(knots, dtype=np.float64)
+    if kv.ndim == 1:
+        kv = kv[:, None]
+    sig = np.broadcast_to(np.asarray(knot_sigma, dtype=np.float64), kv.shape)
+    k = kt.size
+    if k < 3:
+        return float(prior)
+    d1 = kt[1:-1] - kt[:-2]
+    d2 = kt[2:] - kt[1:-1]
+    span = d1 + d2
+    ok = (d1 > 0) & (d2 > 0)
+    if not np.any(ok):
+        return float(prior)
+    pred = (d2[:, None] * kv[:-2] + d1[:, None] * kv[2:]) / span[:, None]
+    e2 = (kv[1:-1] - pred) ** 2
+    noise = (sig[1:-1] ** 2 + (d2[:, None] ** 2 * sig[:-2] ** 2
+                               + d1[:, None] ** 2 * sig[2:] ** 2) / span[:, None] ** 2)
+    bridge = (d1 * d2 / span)[:, None]
+    n_axes = kv.shape[1]
+    excess = float(np.sum((e2 - noise)[ok]))
+    exposure = float(np.sum(np.broadcast_to(bridge, e2.shape)[ok]))
+    mean_bridge = exposure / (np.count_nonzero(ok) * n_axes)
+    w0 = prior_knots * n_axes * mean_bridge  # the prior as that many interior knots
+    q = (excess + prior**2 * w0) / (exposure + w0)
+    return float(math.sqrt(max(q, 0.0)))
+
 Interpolation = Literal["pchip", "linear"]
 
 

@@ -136,3 +136,33 @@ def test_errors(rng):
         estimate_bias_drift(ROBOT, log.t, log.q, log.wrench, free_air=np.zeros(log.n, bool))
     with pytest.raises(ValueError, match="method: expected 'pchip' or 'linear'"):
         estimate_bias_drift(ROBOT, log.t, log.q, log.wrench, method="cubic")
+
+
+def test_knot_noise_factor_is_that_of_the_trimmed_mean():
+    # Monte Carlo: the spread of 10 %-trimmed means of 400 Gaussian samples
+    from scipy.stats import trim_mean
+
+    from surfid.calibration.bias import KNOT_NOISE_FACTOR, KNOT_TRIM
+
+    x = np.random.default_rng(3).standard_normal((20000, 400))
+    spread = trim_mean(x, KNOT_TRIM, axis=1).std() * math.sqrt(400)
+    assert spread == pytest.approx(KNOT_NOISE_FACTOR, rel=0.02)
+
+
+def test_drift_rate_from_the_knots():
+    from surfid.calibration.bias import estimate_drift_rate
+
+    rng = np.random.default_rng(7)
+    t = np.cumsum(rng.uniform(5.0, 15.0, 400))
+    sig = 0.03
+    # a random walk of rate 0.05 N/sqrt(s) seen through knots with 0.03 N errors
+    walk = np.cumsum(rng.normal(0.0, 0.05 * np.sqrt(np.diff(t, prepend=0.0)))[:, None]
+                     * np.ones(3), axis=0) + rng.normal(0, sig, (400, 3))
+    rate = estimate_drift_rate(t, walk, [sig] * 3, prior=0.2, prior_knots=2.0)
+    assert rate == pytest.approx(0.05, rel=0.15)
+    # a smooth drift plus the same knot noise: the noise is not read as drift (read as
+    # drift, 1.5 sig^2 per knot over bridges of about 5 s would give 0.016 N/sqrt(s))
+    smooth = 0.3 * np.sin(t / 300.0)[:, None] * np.ones(3) + rng.normal(0, sig, (400, 3))
+    assert estimate_drift_rate(t, smooth, [sig] * 3, prior=0.2, prior_knots=0.0) < 0.006
+    # too few knots: the prior
+    assert estimate_drift_rate(t[:2], walk[:2], [sig] * 3, prior=0.2) == 0.2
