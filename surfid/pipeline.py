@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from surfid.errors import FitError, PipelineError
+from surfid.fit.probing import autocorrelation_time
 from surfid.geometry import KINDS
 from surfid.session import Note, ProbeLog
 
@@ -248,10 +249,20 @@ def analyse_logs(
         If no run has any usable contact sample.
     """
     from surfid.calibration import remove_bias_drift
+    from surfid.calibration.bias import offset_terms
     from surfid.contact import SegmentParams, contact_geometry, segment_contacts
+    from surfid.contact.free_air import free_air_samples
     from surfid.errors import CalibrationError
     from surfid.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
     from surfid.fit import extract_surfaces
+    from surfid.fit.probing import (
+        LINE_WIDTH,
+        add_offset_covariance,
+        inflate_for_correlation,
+        line_width,
+        merge_patches,
+        reselect_models,
+    )
     from surfid.report import FitData
     from surfid.wrench import compensate_gravity
 
@@ -294,7 +305,7 @@ def analyse_logs(
         bias = None
         free = None
         if opts.remove_bias:
-            free = _free_air(robot, log, cutoff, seg_params)
+            free = free_air_samples(robot, log, cutoff, seg_params)
             try:
                 log, bias = remove_bias_drift(robot, log, free_air=free)
                 col.add_note(log.notes[-1], run=run)
@@ -359,7 +370,7 @@ def analyse_logs(
         keep = geo.weights > 0
         rots.append(_sensor_rotations(robot, log.q[keep]))
         ufs.append(geo.use_force[keep])
-        bsig.append(_bias_terms(log, bias_by_run.get(i), log.t[keep]))
+        bsig.append(offset_terms(log, bias_by_run.get(i), log.t[keep]))
         pts.append(geo.points_base[keep])
         nrm.append(geo.normals_base[keep])
         ptime.append(log.t[keep])
@@ -407,12 +418,12 @@ def analyse_logs(
                             min_inliers=opts.min_inliers, max_surfaces=opts.max_surfaces,
                             rng=seed, weights=weights)
     extras = (force_base, point_rot, point_use_force, point_bias_sigma, robot)
-    fits = _reselect(list(fits), points, normals, weights, point_time, point_run, kinds, opts,
+    fits = reselect_models(list(fits), points, normals, weights, point_time, point_run, kinds, opts,
                      seed, col, extras)
-    fits = _merge_compatible(fits, points, normals, weights, opts, col)
-    inflated = [_inflate(f, points, normals, point_time, point_run) for f in fits]
+    fits = merge_patches(fits, points, normals, weights, opts, col)
+    inflated = [inflate_for_correlation(f, points, normals, point_time, point_run) for f in fits]
     fits = [f for f, _ in inflated]
-    fits = [_add_bias_covariance(f, points, normals, weights, force_base, point_rot,
+    fits = [add_offset_covariance(f, points, normals, weights, force_base, point_rot,
                                  point_use_force, point_bias_sigma, robot, opts) for f in fits]
     inflation = tuple(tau for _, tau in inflated)
     col.timing["fit"] = time.perf_counter() - t5
@@ -428,7 +439,7 @@ def analyse_logs(
         col.add("info", "fit", f"{n_left} of {points.shape[0]} contact points belong to no "
                 "identified surface (outliers, edges or too small patches)", count=n_left)
     for k, f in enumerate(fits):
-        width = _line_width(points[np.asarray(f.inliers, bool)])
+        width = line_width(points[np.asarray(f.inliers, bool)])
         if f.kind == "plane" and width < LINE_WIDTH:
             col.add("warning", "fit", f"surface {k} (plane): its points lie along one line "
                     f"({width * 1e3:.1f} mm wide), so the curvature across the line is not "
@@ -488,20 +499,6 @@ def analyse_logs(
     return data, contact, wrench
 
 
-BIAS_DRIFT_RATE = 0.04
-"""Prior random-walk density [N/sqrt(s)] of the sensor-offset drift between and
-beyond the free-air knots (0.16 N after 16 s, 0.25 N after 40 s): a rough
-JR3 temperature drift (0.5 N over a few minutes, as the simulator's default
-process would give without its thermal lag). Each run's own knots refine it
-(:func:`surfid.calibration.bias.estimate_drift_rate`; the prior weighs as
-:data:`BIAS_PRIOR_KNOTS` interior knots). The offset in contact is not
-observable, so its uncertainty enters the reported standard errors
-(:func:`_add_bias_covariance`)."""
-
-BIAS_PRIOR_KNOTS = 2.0
-"""Weight of :data:`BIAS_DRIFT_RATE` against a run's own knots, in knots."""
-
-
 def _sensor_rotations(robot, q) -> np.ndarray:
     """Sensor-to-base rotations (m, 3, 3) at joint angles q (m, 6)."""
     from surfid.robot.kinematics import forward_kinematics
@@ -521,442 +518,6 @@ def _free_noise(comp: np.ndarray, free) -> np.ndarray | None:
     if f.shape[0] < 10:
         return None
     return 1.4826 * np.median(np.abs(f - np.median(f, axis=0)), axis=0)
-
-
-def _bias_terms(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
-    """Knot noise [N] per force axis of S, the age [s] of the offset estimate at t
-    and the squared drift rate [N²/s] of the run.
-
-    Returns shape (n, 5): the standard uncertainty of the offset at the knots
-    (:data:`~surfid.calibration.bias.KNOT_NOISE_FACTOR` sigma / sqrt(samples
-    per knot), the noise of a trimmed mean); the drift "age": the time to the
-    nearest knot (a Brownian-bridge equivalent ``d1 d2 / (d1 + d2)`` between
-    two knots); and the random-walk rate squared, estimated from how well the
-    run's knots predict each other with :data:`BIAS_DRIFT_RATE` as the prior
-    (:func:`~surfid.calibration.bias.estimate_drift_rate`). Without an
-    estimate, no knot noise, the age is the time since the start of the run
-    (the sensor was zeroed at the reset pose before it) and the rate the prior.
-    """
-    from surfid.calibration.bias import KNOT_NOISE_FACTOR, estimate_drift_rate
-
-    t = np.asarray(t, float)
-    bias, noise = entry if entry is not None else (None, None)
-    out = np.zeros((t.size, 5))
-    out[:, 4] = BIAS_DRIFT_RATE**2
-    if bias is None:
-        out[:, 3] = np.maximum(t - float(np.nanmin(log.t)), 0.0)
-        return out
-    kt = np.asarray(bias.knot_times, float)
-    per_knot = max(bias.n_free / max(kt.size, 1), 1.0)
-    noise = np.zeros(3) if noise is None else np.asarray(noise, float)
-    knot_sigma = KNOT_NOISE_FACTOR * noise / math.sqrt(per_knot)
-    out[:, :3] = knot_sigma
-    rate = estimate_drift_rate(kt, np.asarray(bias.knots, float)[:, :3], knot_sigma,
-                               prior=BIAS_DRIFT_RATE, prior_knots=BIAS_PRIOR_KNOTS)
-    out[:, 4] = rate**2
-    pos = np.searchsorted(kt, t)
-    before = np.where(pos > 0, t - kt[np.maximum(pos - 1, 0)], np.inf)
-    after = np.where(pos < kt.size, kt[np.minimum(pos, kt.size - 1)] - t, np.inf)
-    inside = np.isfinite(before) & np.isfinite(after)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        bridge = np.where(inside, before * after / np.maximum(before + after, 1e-12), 0.0)
-    out[:, 3] = np.maximum(np.where(inside, bridge, np.minimum(before, after)), 0.0)
-    return out
-
-
-def _bias_sigma(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
-    """Standard uncertainty [N] of the sensor offset (force axes of S) at times t:
-    the knot noise and a random walk of the run's drift rate over the age
-    (:func:`_bias_terms`)."""
-    terms = _bias_terms(log, entry, t)
-    return np.sqrt(terms[:, :3] ** 2 + terms[:, 4:5] * terms[:, 3:4])
-
-
-BIAS_BLOCKS = 6
-"""Blocks of the random-walk drift in :func:`_bias_covariance` (by age quantiles)."""
-
-
-def _bias_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force, terms,
-                     robot, opts: FitOptions) -> np.ndarray | None:
-    """Covariance of a model's local parameters due to the sensor-offset uncertainty.
-
-    The offset error of a sample is the knot error (common to all samples)
-    plus the drift since the knot, a random walk in the age of the estimate:
-    modelled as independent increments over :data:`BIAS_BLOCKS` age blocks,
-    each shared by all samples older than the block's start. Along z_S it
-    changes the spring compression (1 N is 2.9 mm along the tool axis: plane
-    offset, radius); across it turns every force-direction normal by
-    ``b / |F|``, and a drift between two raster lines turns them differently,
-    which reads as curvature. The sensitivity of the local parameters to each
-    (axis, block) perturbation comes from refitting perturbed points and
-    normals (finite differences). None if it cannot be computed.
-    """
-    from surfid.fit import refine
-    from surfid.fit.local import local_parameters
-
-    if x.shape[0] < 10:
-        return None
-    k = robot.tool.spring_constant
-    tip = robot.tool.tip_radius
-    q = float(np.average(terms[:, 4], weights=w)) if terms.shape[1] > 4 else BIAS_DRIFT_RATE**2
-    frame = np.asarray(frame)
-
-    def solve(xx, nn):
-        g = refine(xx, nn, model, distance_threshold=opts.distance_threshold * 10,
-                   angle_threshold=min(opts.angle_threshold * 3, math.radians(80)),
-                   sigma_d=sigma_d, sigma_n=sigma_n, weights=w, reclassify=False)
-        return local_parameters(g.model, frame)
-
-    try:
-        base = solve(x, n)
-    except FitError:
-        return None
-    fnorm = np.maximum(np.linalg.norm(f, axis=1), 1e-6)
-    age = terms[:, 3]
-    sig_knot = np.sqrt(np.average(terms[:, :3] ** 2, axis=0, weights=w))
-    edges = np.unique(np.concatenate([[0.0], np.quantile(age, np.linspace(0, 1, BIAS_BLOCKS + 1))]))
-    # (selection of samples, variance) of each perturbation
-    parts = [(np.ones(x.shape[0], bool), sig_knot)]
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-        if hi > lo:
-            parts.append((age > lo, np.full(3, q * (hi - lo)) ** 0.5))
-    delta = 0.05  # [N]
-    cov = np.zeros((base.size, base.size))
-    for sel, sig in parts:
-        for c in range(3):
-            if sig[c] <= 0 or not sel.any():
-                continue
-            e = rot[:, :, c] * delta * sel[:, None]  # offset on axis c of S, base axes
-            dn = (e - np.einsum("ij,ij->i", e, n)[:, None] * n) / fnorm[:, None]
-            dn[~use_force] = 0.0
-            # an offset +delta on Fz_S lowers the normal force -Fz by delta: less
-            # compression, the ball centre further along +z_S (into the surface)
-            dp = (delta * sel * rot[:, c, 2] / k)[:, None] * rot[:, :, 2] - tip * dn
-            try:
-                th = solve(x + dp, n + dn)
-            except FitError:
-                continue
-            jac = (th - base) / delta
-            cov += sig[c] ** 2 * np.outer(jac, jac)
-    return cov
-
-
-def _add_bias_covariance(fit, points, normals, weights, force_base, rot, use_force,
-                         terms, robot, opts: FitOptions):
-    """Add the sensor-offset uncertainty (:func:`_bias_covariance`) to a fit.
-
-    An offset error is invisible in the residuals, so neither the fitter's
-    covariance nor the autocorrelation inflation sees it.
-    """
-    import dataclasses
-
-    inl = np.flatnonzero(np.asarray(fit.inliers, bool))
-    if inl.size < 10 or terms.shape[0] != points.shape[0]:
-        return fit
-    cov_sys = _bias_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, points[inl],
-                               normals[inl], weights[inl], force_base[inl], rot[inl],
-                               use_force[inl], terms[inl], robot, opts)
-    if cov_sys is None or not np.all(np.isfinite(cov_sys)):
-        return fit
-    cov = np.asarray(fit.covariance) + cov_sys
-    stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
-              for j, name in enumerate(fit.param_names)}
-    return dataclasses.replace(fit, covariance=cov, stderr=stderr)
-
-
-def _time_ordered_tau(fit, x, n, t, r) -> float:
-    """Autocorrelation time of a fit's residuals over points x, n in time order."""
-    from surfid.fit.local import residuals
-
-    order = np.lexsort((t, r))
-    d, _ = residuals(fit.model, x[order], n[order])
-    dn = n[order] - fit.model.normal_at(x[order])
-    fr = np.asarray(fit.frame)
-    return float(max(autocorrelation_time(d), autocorrelation_time(dn @ fr[:3, 0]),
-                     autocorrelation_time(dn @ fr[:3, 1])))
-
-
-def _robust_cost(model, x, n, w, sd: float, sn: float, td: float, ta: float,
-                 claim=None) -> float:
-    """Truncated chi-square of :func:`surfid.fit.robust_bic` (without the penalty).
-
-    Points outside either threshold, or not in ``claim``, cost as much as a
-    point at the thresholds.
-    """
-    from surfid.fit.local import residuals
-
-    d, cos = residuals(model, x, n)
-    inl = (np.abs(d) <= td) & (cos >= math.cos(ta))
-    if claim is not None:
-        inl &= claim
-    chi = d * d / sd**2 + (2.0 - 2.0 * cos) / sn**2
-    cap = (td / sd) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sn**2
-    return float(np.sum(w * np.where(inl, chi, cap)))
-
-
-LINE_WIDTH = 5e-3
-"""Width [m] (4 standard deviations across the main direction, in the surface)
-below which a plane's points are one probing line, whose curvature across the
-line is unobserved (:func:`_line_width`)."""
-
-
-def _line_width(x: np.ndarray) -> float:
-    """Spread [m] of points across their main direction within their best plane
-    (4 times the middle singular value of the centred points / sqrt(n))."""
-    x = np.asarray(x, float)
-    if x.shape[0] < 3:
-        return 0.0
-    sv = np.linalg.svd(x - x.mean(axis=0), compute_uv=False)
-    return float(4.0 * sv[1] / math.sqrt(x.shape[0]))
-
-
-FIT_PARAMS = {"plane": 3, "sphere": 4, "cylinder": 5}
-"""Parameter count of each kind (as ``Primitive.n_params``)."""
-
-CURVATURE_SIGMA = 3.0
-"""A cylinder or sphere is kept over a plane only if its curvature 1/R differs from
-zero by more than this many standard errors, i.e. R > 3 stderr(R) (with the
-stderr corrected for correlated residuals)."""
-
-
-def _reselect(fits, points, normals, weights, point_time, point_run, kinds, opts: FitOptions,
-              seed, col: _Collector, extras=None):
-    """Re-run the model selection of each surface with the effective sample size.
-
-    The robust BIC of :func:`surfid.fit.select_model` charges ``ln n`` per
-    parameter for n independent points. Contact points are correlated along
-    the path (``tau`` neighbouring points carry about one point's worth of
-    information, :func:`autocorrelation_time`), so slow structured errors of a
-    flat board let a cylinder or sphere of huge radius win by many ``ln n``,
-    and a curved surface can swallow two planes meeting at an edge. Here every
-    requested kind is fitted to the surface's inliers, and (for a curved
-    surface, when planes are requested) so is a split into planes
-    (:func:`surfid.fit.extract_surfaces`); each is scored as
-    ``chi2 / tau + k ln(n / tau)`` with common noise levels and the lowest
-    wins; a curved winner must also have a significant curvature
-    (:data:`CURVATURE_SIGMA`), else the plane is kept.
-    """
-    import dataclasses
-
-    from surfid.fit import extract_surfaces, fit_cylinder, fit_plane, fit_sphere
-
-    fitters = {"plane": fit_plane, "cylinder": fit_cylinder, "sphere": fit_sphere}
-    td, ta = opts.distance_threshold, opts.angle_threshold
-    gen = np.random.default_rng(seed)
-    out = []
-    for i, f in enumerate(fits):
-        idx = np.flatnonzero(np.asarray(f.inliers, bool))
-        x, n, w = points[idx], normals[idx], weights[idx]
-        t, r = point_time[idx], point_run[idx]
-        # a kind with more parameters than f lost already with tau = 1 and loses
-        # more clearly with tau > 1; only simpler kinds (and f's own) compete
-        cands = [[f]]
-        simpler = [k for k in dict.fromkeys(kinds) if FIT_PARAMS[k] < FIT_PARAMS[f.kind]]
-        if not simpler:
-            out.append(f)
-            continue
-        for kind in simpler:
-            try:
-                cands.append([fitters[kind](x, n, distance_threshold=td, angle_threshold=ta,
-                                            rng=gen.spawn(1)[0], weights=w,
-                                            min_inliers=min(opts.min_inliers, idx.size))])
-            except FitError:
-                continue
-        if f.kind != "plane" and "plane" in kinds:
-            try:
-                parts = extract_surfaces(x, n, distance_threshold=td, angle_threshold=ta,
-                                         kinds=["plane"], min_inliers=opts.min_inliers,
-                                         max_surfaces=4, rng=gen.spawn(1)[0], weights=w)
-            except FitError:
-                parts = []
-            if len(parts) >= 2:
-                cands.append(parts)
-        if len(cands) < 2:
-            out.append(f)
-            continue
-        tau = _time_ordered_tau(f, x, n, t, r)
-        sd = min(c.sigma_d for group in cands for c in group)
-        sn = min(c.sigma_n for group in cands for c in group)
-        sw = float(np.sum(w))
-        scores = []
-        for group in cands:
-            if len(group) == 1:
-                chi2 = _robust_cost(group[0].model, x, n, w, sd, sn, td, ta)
-            else:  # each point costs what the part claiming it says; unclaimed: the cap
-                owner = np.full(idx.size, -1)
-                for k, part in enumerate(group):
-                    owner[np.asarray(part.inliers, bool) & (owner < 0)] = k
-                chi2 = sum(_robust_cost(part.model, x, n, w * (owner == k), sd, sn, td, ta,
-                                        claim=owner == k) for k, part in enumerate(group))
-                cap = (td / sd) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sn**2
-                chi2 += float(np.sum(w[owner < 0])) * cap
-            k_params = sum(c.model.n_params for c in group)
-            scores.append(chi2 / tau + k_params * math.log(max(sw / tau, 1.0)))
-        order = np.argsort(scores)
-        best = cands[int(order[0])]
-        plane = next((g for g in cands if len(g) == 1 and g[0].kind == "plane"), None)
-        if len(best) == 1 and best[0].kind != "plane" and plane is not None:
-            # curvature 1/R significant only if R / stderr(R) > CURVATURE_SIGMA
-            se_r = float(best[0].stderr.get("radius", math.inf)) * math.sqrt(tau)
-            if extras is not None:  # and the sensor-offset uncertainty
-                se_r = math.hypot(se_r, _bias_radius_stderr(best[0], idx, x, n, w, extras,
-                                                            opts))
-            if not best[0].model.radius > CURVATURE_SIGMA * se_r:
-                best = plane
-        if len(best) == 1 and best[0].kind == f.kind:
-            out.append(f)
-            continue
-        for part in best:
-            full = np.zeros(points.shape[0], bool)
-            full[idx[np.asarray(part.inliers, bool)]] = True
-            out.append(dataclasses.replace(part, inliers=full, n_inliers=int(full.sum())))
-        what = (f"a {best[0].kind}" if len(best) == 1
-                else f"{len(best)} planes (meeting at edges)")
-        col.add("info", "fit", f"surface {i}: {what} explain(s) its {idx.size} points better "
-                f"than the {f.kind} chosen first, once their correlation along the path is "
-                f"accounted for (effective sample size n / {tau:.0f}); kept instead",
-                count=idx.size)
-    return out
-
-
-def _bias_radius_stderr(fit, idx, x, n, w, extras, opts: FitOptions) -> float:
-    """Standard error of a curved fit's radius due to the sensor offset (0 if unknown)."""
-    force_base, rot, use_force, terms, robot = extras
-    if terms.shape[0] <= int(idx.max(initial=0)):
-        return 0.0
-    sub = np.asarray(fit.inliers, bool)
-    if sub.size != x.shape[0]:  # the surface's own fit: a mask over all points
-        sub = sub[idx]
-    j = idx[sub]
-    cov = _bias_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, x[sub], n[sub],
-                           w[sub], force_base[j], rot[j], use_force[j], terms[j], robot, opts)
-    if cov is None:
-        return 0.0
-    r = list(fit.param_names).index("radius")
-    return float(math.sqrt(max(cov[r, r], 0.0)))
-
-
-MERGE_FRACTION = 0.9
-"""Fraction of a surface's inliers that must be inliers of an earlier surface of
-the same kind for the two to be merged (the same object probed in patches)."""
-
-
-def _merge_compatible(fits, points, normals, weights, opts: FitOptions, col: _Collector):
-    """Merge later surfaces into earlier ones of the same kind that explain them.
-
-    :func:`surfid.fit.extract_surfaces` keeps the largest spatially connected
-    part of each model's inliers, so one object probed in separate patches
-    (a contact lost and found again elsewhere) comes out as several surfaces
-    with nearly the same parameters. A later surface is merged into an
-    earlier one when at least :data:`MERGE_FRACTION` of its inliers pass the
-    earlier model's inlier tests; the union is then refined.
-    """
-    import dataclasses
-
-    from surfid.fit import classify, refine
-
-    out: list = []
-    for f in fits:
-        inl = np.asarray(f.inliers, bool)
-        target = None
-        for k, g in enumerate(out):
-            if g.kind != f.kind:
-                continue
-            ok = classify(g.model, points[inl], normals[inl], opts.distance_threshold,
-                          opts.angle_threshold)
-            if ok.mean() >= MERGE_FRACTION:
-                target = k
-                break
-        if target is None:
-            out.append(f)
-            continue
-        g = out[target]
-        union = np.asarray(g.inliers, bool) | inl
-        idx = np.flatnonzero(union)
-        try:
-            merged = refine(points[idx], normals[idx], g.model,
-                            distance_threshold=opts.distance_threshold,
-                            angle_threshold=opts.angle_threshold, weights=weights[idx])
-        except FitError as err:
-            col.add("warning", "fit", f"a second {f.kind} matching surface {target} could not be "
-                    f"merged into it ({err}); kept separately")
-            out.append(f)
-            continue
-        full = np.zeros(points.shape[0], bool)
-        full[idx[np.asarray(merged.inliers, bool)]] = True
-        out[target] = dataclasses.replace(merged, inliers=full, n_inliers=int(full.sum()))
-        col.add("info", "fit", f"{f.n_inliers} points of a second {f.kind} patch merged into "
-                f"surface {target}: the same {f.kind} probed in separate patches",
-                count=f.n_inliers)
-    return out
-
-
-def autocorrelation_time(r: np.ndarray, max_lag: int | None = None) -> float:
-    """Integrated autocorrelation time ``1 + 2 Σ ρ_k`` of a series (>= 1).
-
-    The sum runs over lags ``k >= 1`` until the first non-positive
-    autocorrelation (Geyer's initial positive sequence, simplified) or
-    ``max_lag`` (default n / 10). The variance of a mean of n correlated
-    values is that of n / tau independent ones.
-
-    Examples
-    --------
-    >>> rng = np.random.default_rng(0)
-    >>> round(autocorrelation_time(rng.normal(size=20000)), 1)
-    1.0
-    >>> x = np.repeat(rng.normal(size=2000), 10)  # blocks of 10 equal values
-    >>> 8 < autocorrelation_time(x) < 12
-    True
-    """
-    x = np.asarray(r, dtype=np.float64)
-    x = x[np.isfinite(x)]
-    n = x.size
-    if n < 8:
-        return 1.0
-    x = x - x.mean()
-    var = float(x @ x)
-    if var <= 0.0:
-        return 1.0
-    m = 1 << int(np.ceil(np.log2(2 * n)))
-    f = np.fft.rfft(x, m)
-    acf = np.fft.irfft(f * np.conj(f), m)[:n] / var
-    k_max = max(1, n // 10) if max_lag is None else int(max_lag)
-    tau = 1.0
-    for k in range(1, min(k_max, n - 1) + 1):
-        if acf[k] <= 0.0:
-            break
-        tau += 2.0 * float(acf[k])
-    return max(tau, 1.0)
-
-
-def _inflate(fit, points, normals, point_time, point_run):
-    """Scale a fit's covariance by the autocorrelation time of its residuals.
-
-    The fitter treats points as independent; contact points of a filtered,
-    controlled contact are not (neighbouring samples share the filtered
-    noise and the controller's slow errors). The residuals (distance and the
-    two tangential normal components, in time order within each run) give
-    the integrated autocorrelation time tau, the largest of the three scales
-    the covariance (standard errors by sqrt(tau)). Recorded in the report as
-    ``stderr_inflation``.
-    """
-    import dataclasses
-
-    from surfid.fit.local import residuals
-
-    inl = np.asarray(fit.inliers, bool)
-    order = np.lexsort((point_time[inl], point_run[inl]))
-    x, n = points[inl][order], normals[inl][order]
-    d, _ = residuals(fit.model, x, n)
-    model_n = fit.model.normal_at(x)
-    dn = n - model_n
-    fr = np.asarray(fit.frame)
-    taus = [autocorrelation_time(d), autocorrelation_time(dn @ fr[:3, 0]),
-            autocorrelation_time(dn @ fr[:3, 1])]
-    tau = float(max(taus))
-    cov = np.asarray(fit.covariance) * tau
-    stderr = {k: float(v) * math.sqrt(tau) for k, v in dict(fit.stderr).items()}
-    return dataclasses.replace(fit, covariance=cov, stderr=stderr), tau
 
 
 BIAS_EXTRAPOLATION_WARN = 5.0
@@ -980,104 +541,6 @@ def _check_bias_extrapolation(robot, bias, seg, col: _Collector, run) -> None:
             "drift there shifts the contact points along the tool axis by "
             f"{1e3 / robot.tool.spring_constant:.1f} mm per N: add free-air pauses between "
             "contacts", run=run)
-
-
-BIAS_MARGIN = 0.3
-"""Time [s] around each preliminary contact excluded from the free-air samples
-of the bias-drift estimate (approach and release)."""
-
-
-def _free_air(robot, log: ProbeLog, cutoff: float, seg_params) -> np.ndarray:
-    """Free-air samples: valid and at least :data:`BIAS_MARGIN` from any contact.
-
-    Contacts come from the hysteresis on the filtered, gravity-compensated
-    force before any bias correction (the sensor was zeroed at the reset pose,
-    so the remaining offset is small compared with the contact threshold).
-    This matters for logs that are mostly in contact, where the median of the
-    whole log would be the contact force, not the offset.
-    """
-    from surfid.contact import hysteresis
-    from surfid.filtering import lowpass_wrench
-    from surfid.wrench import compensate_gravity
-
-    valid = np.asarray(log.valid, bool)
-    comp = compensate_gravity(robot, np.where(valid[:, None], log.q, 0.0), log.wrench)
-    comp[~valid] = np.nan
-    f = -lowpass_wrench(log.t, comp, cutoff=cutoff, valid=valid)[:, 2]
-    state = hysteresis(np.where(valid, f, np.nan), seg_params.enter_force,
-                       seg_params.exit_force, ok=valid)
-    t = log.t
-    near = np.zeros(log.n, bool)
-    idx = np.flatnonzero(state)
-    if idx.size:
-        # dilate the contact samples by BIAS_MARGIN in time
-        starts = np.searchsorted(t, t[idx] - BIAS_MARGIN, "left")
-        stops = np.searchsorted(t, t[idx] + BIAS_MARGIN, "right")
-        mark = np.zeros(log.n + 1, int)
-        np.add.at(mark, starts, 1)
-        np.add.at(mark, stops, -1)
-        near = np.cumsum(mark)[:-1] > 0
-    return valid & ~near & ~_still_touching(robot, log, state, f)
-
-
-BIAS_CLEARANCE = 1.0e-3
-"""Height [m] the unloaded tip ball must clear, along the outward normal, the
-surface it last touched (or touches next) for a sample to count as free air."""
-
-BIAS_LATERAL = 0.1
-"""Distance [m] across the normal within which that clearance test applies."""
-
-
-def _still_touching(robot, log: ProbeLog, state: np.ndarray, force: np.ndarray) -> np.ndarray:
-    """Samples off contact at which the pen may still rest on the surface.
-
-    A pause between contacts is free air only if the tool was lifted by more
-    than the spring compression: at a contact's first or last sample ``j``
-    the touching ball centre is the unloaded one ``U_j`` raised by the
-    compression ``c_j`` along the outward normal ``n_j`` (the tool axis), so
-    a sample ``k`` nearby (within :data:`BIAS_LATERAL` across ``n_j``) whose
-    unloaded ball centre ``U_k`` has ``(U_k - U_j) . n_j < c_j +``
-    :data:`BIAS_CLEARANCE` may still touch (below the exit force). Its
-    "free-air" median would be the light contact force, not the sensor
-    offset: raster lifts shorter than the compression (10 mm at 4 N, which is
-    11.4 mm) do that, and such a stretch read as free air biased the offset
-    by the contact force.
-
-    Parameters
-    ----------
-    state : ndarray of bool, shape (n,)
-        Preliminary contacts (hysteresis).
-    force : ndarray, shape (n,)
-        Filtered normal force [N] (for the compression at the edges).
-    """
-    from surfid.contact import contact_geometry
-
-    n = log.n
-    out = np.zeros(n, bool)
-    on = np.asarray(state, bool)
-    valid = np.asarray(log.valid, bool)
-    prev = np.concatenate([[False], on[:-1]])
-    nxt = np.concatenate([on[1:], [False]])
-    edges = np.flatnonzero(on & (~prev | ~nxt))  # first and last samples of contacts
-    off = np.flatnonzero(~on & valid)
-    if edges.size == 0 or off.size == 0:
-        return out
-    q = np.where(valid[:, None], log.q, 0.0)
-    geo = contact_geometry(robot, log.t, q, np.zeros((n, 6)), estimator="tool",
-                           compensate_spring=False)
-    unloaded, normal = geo.centers_base, geo.normals_tool
-    comp = np.nan_to_num(np.maximum(force[edges], 0.0)) / robot.tool.spring_constant
-    pos = np.searchsorted(edges, off)
-    for side in (pos - 1, pos):  # the contact edge before and after each sample
-        ok = (side >= 0) & (side < edges.size)
-        j, k = side[ok], off[ok]
-        e = edges[j]
-        d = unloaded[k] - unloaded[e]
-        height = np.einsum("ij,ij->i", d, normal[e])
-        lateral = np.linalg.norm(d - height[:, None] * normal[e], axis=1)
-        touch = (height < comp[j] + BIAS_CLEARANCE) & (lateral < BIAS_LATERAL)
-        out[k[touch]] = True
-    return out
 
 
 def _payload_dict(robot) -> dict[str, Any]:

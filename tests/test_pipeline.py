@@ -232,7 +232,8 @@ def test_stderr_inflation_covers_the_errors(robot):
 def test_reselection_prefers_a_plane_over_a_flat_cylinder():
     """A cylinder of ~20 m radius on a slightly bowed, correlated board becomes a plane."""
     from surfid.fit import fit_cylinder
-    from surfid.pipeline import _Collector, _reselect
+    from surfid.fit.probing import reselect_models
+    from surfid.pipeline import _Collector
 
     rng = np.random.default_rng(0)
     m = 3000
@@ -246,7 +247,7 @@ def test_reselection_prefers_a_plane_over_a_flat_cylinder():
     cyl = fit_cylinder(pts, nrm, distance_threshold=4e-3, angle_threshold=math.radians(25), rng=0)
     assert cyl.model.radius > 5.0  # the fitter alone takes the bow for curvature
     col = _Collector()
-    [out] = _reselect([cyl], pts, nrm, np.ones(m), s * 10.0, np.zeros(m, int),
+    [out] = reselect_models([cyl], pts, nrm, np.ones(m), s * 10.0, np.zeros(m, int),
                       ["plane", "cylinder", "sphere"], FitOptions(), 0, col)
     assert out.kind == "plane"
     assert out.n_inliers == m

@@ -17,14 +17,10 @@ import pytest
 
 from surfid.contact import SegmentParams
 from surfid.fit import extract_surfaces
-from surfid.pipeline import (
-    BIAS_DRIFT_RATE,
-    FitOptions,
-    _add_bias_covariance,
-    _bias_sigma,
-    _free_air,
-    identify,
-)
+from surfid.calibration.bias import BIAS_DRIFT_RATE, offset_sigma
+from surfid.contact.free_air import free_air_samples
+from surfid.fit.probing import add_offset_covariance
+from surfid.pipeline import FitOptions, identify
 from surfid.session import ProbeLog
 
 
@@ -45,7 +41,7 @@ def test_free_air_excludes_a_lift_shorter_than_the_compression(plane_raster, rob
     # the 10 mm lift is shorter than the 11.4 mm compression at 4 N: the truth
     # has the pen touching through the whole raster, at below the exit force
     assert len(truth.intervals) == 1
-    free = _free_air(robot, res.log, 4.0, SegmentParams())
+    free = free_air_samples(robot, res.log, 4.0, SegmentParams())
     assert free.sum() > 1000
     assert not np.any(free & truth.in_contact)
 
@@ -58,13 +54,13 @@ def test_bias_sigma_grows_as_a_random_walk_away_from_the_knots():
                      stretches=((0.0, 21.0),), method="pchip", n_free=200, n_contact=0)
     noise = np.array([0.7, 0.7, 0.7])
     t = np.array([10.0, 15.0, 30.0])
-    s = _bias_sigma(log, (bias, noise), t)
+    s = offset_sigma(log, (bias, noise), t)
     var_knot = (KNOT_NOISE_FACTOR * 0.7) ** 2 / 100  # 200 free samples, 2 knots
     q = BIAS_DRIFT_RATE**2  # two knots: no interior knot, the prior rate
     # at a knot; mid-way between two knots (Brownian bridge 5 * 5 / 10); 10 s beyond
     np.testing.assert_allclose(s[:, 0], np.sqrt(var_knot + q * np.array([0.0, 2.5, 10.0])))
     # without an estimate: the drift since the start of the run
-    np.testing.assert_allclose(_bias_sigma(log, None, t)[:, 2], np.sqrt(q * t))
+    np.testing.assert_allclose(offset_sigma(log, None, t)[:, 2], np.sqrt(q * t))
 
 
 def test_offset_uncertainty_enters_the_plane_offset(robot):
@@ -80,7 +76,7 @@ def test_offset_uncertainty_enters_the_plane_offset(robot):
     fit = fit_plane(x, n, distance_threshold=4e-3, angle_threshold=0.4, rng=0)
     rot = np.tile(np.diag([1.0, -1.0, -1.0]), (m, 1, 1))  # z_S = -z
     terms = np.tile([0.1, 0.1, 0.2, 0.0], (m, 1))  # knot noise only, no drift age
-    out = _add_bias_covariance(fit, x, n, np.ones(m), np.tile([0, 0, 4.0], (m, 1)), rot,
+    out = add_offset_covariance(fit, x, n, np.ones(m), np.tile([0, 0, 4.0], (m, 1)), rot,
                                np.zeros(m, bool), terms, robot, FitOptions())
     k = robot.tool.spring_constant
     j = list(fit.param_names).index("offset")
@@ -90,7 +86,7 @@ def test_offset_uncertainty_enters_the_plane_offset(robot):
     assert np.allclose(out.covariance[np.ix_(tilt, tilt)], fit.covariance[np.ix_(tilt, tilt)],
                        atol=1e-12)
     # with force normals, an offset b across the normal turns them by b / |F|
-    out_f = _add_bias_covariance(fit, x, n, np.ones(m), np.tile([0, 0, 4.0], (m, 1)), rot,
+    out_f = add_offset_covariance(fit, x, n, np.ones(m), np.tile([0, 0, 4.0], (m, 1)), rot,
                                  np.ones(m, bool), terms, robot, FitOptions())
     tilt_var = np.diag(out_f.covariance)[tilt] - np.diag(fit.covariance)[tilt]
     # the fit weighs normals and points; the tilt moves by at most b / |F| rad
@@ -133,12 +129,12 @@ def test_thesis_plane_raster_end_to_end(plane_raster, robot, tmp_path):
 
 
 def test_line_width_tells_a_single_line_from_a_patch():
-    from surfid.pipeline import LINE_WIDTH, _line_width
+    from surfid.fit.probing import LINE_WIDTH, line_width
 
     s = np.linspace(0.0, 0.08, 800)
     line = np.column_stack([np.zeros_like(s), s, np.zeros_like(s)])
-    assert _line_width(line) < 1e-9
+    assert line_width(line) < 1e-9
     # two lines 40 mm apart: half the points at +-20 mm, standard deviation 20 mm
     two = np.vstack([line, line + [0.04, 0.0, 0.0]])
-    assert _line_width(two) == pytest.approx(4 * 0.02, rel=1e-6)
-    assert _line_width(two) > LINE_WIDTH
+    assert line_width(two) == pytest.approx(4 * 0.02, rel=1e-6)
+    assert line_width(two) > LINE_WIDTH

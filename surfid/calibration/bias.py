@@ -365,6 +365,68 @@ def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
     )
 
 
+BIAS_DRIFT_RATE = 0.04
+"""Prior random-walk density [N/sqrt(s)] of the sensor-offset drift between and
+beyond the free-air knots (0.16 N after 16 s, 0.25 N after 40 s): a rough
+JR3 temperature drift (0.5 N over a few minutes, as the simulator's default
+process would give without its thermal lag). Each run's own knots refine it
+(:func:`surfid.calibration.bias.estimate_drift_rate`; the prior weighs as
+:data:`BIAS_PRIOR_KNOTS` interior knots). The offset in contact is not
+observable, so its uncertainty enters the reported standard errors
+(:func:`add_offset_covariance`)."""
+
+
+BIAS_PRIOR_KNOTS = 2.0
+"""Weight of :data:`BIAS_DRIFT_RATE` against a run's own knots, in knots."""
+
+
+def offset_terms(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
+    """Knot noise [N] per force axis of S, the age [s] of the offset estimate at t
+    and the squared drift rate [N²/s] of the run.
+
+    Returns shape (n, 5): the standard uncertainty of the offset at the knots
+    (:data:`~surfid.calibration.bias.KNOT_NOISE_FACTOR` sigma / sqrt(samples
+    per knot), the noise of a trimmed mean); the drift "age": the time to the
+    nearest knot (a Brownian-bridge equivalent ``d1 d2 / (d1 + d2)`` between
+    two knots); and the random-walk rate squared, estimated from how well the
+    run's knots predict each other with :data:`BIAS_DRIFT_RATE` as the prior
+    (:func:`~surfid.calibration.bias.estimate_drift_rate`). Without an
+    estimate, no knot noise, the age is the time since the start of the run
+    (the sensor was zeroed at the reset pose before it) and the rate the prior.
+    """
+    t = np.asarray(t, float)
+    bias, noise = entry if entry is not None else (None, None)
+    out = np.zeros((t.size, 5))
+    out[:, 4] = BIAS_DRIFT_RATE**2
+    if bias is None:
+        out[:, 3] = np.maximum(t - float(np.nanmin(log.t)), 0.0)
+        return out
+    kt = np.asarray(bias.knot_times, float)
+    per_knot = max(bias.n_free / max(kt.size, 1), 1.0)
+    noise = np.zeros(3) if noise is None else np.asarray(noise, float)
+    knot_sigma = KNOT_NOISE_FACTOR * noise / math.sqrt(per_knot)
+    out[:, :3] = knot_sigma
+    rate = estimate_drift_rate(kt, np.asarray(bias.knots, float)[:, :3], knot_sigma,
+                               prior=BIAS_DRIFT_RATE, prior_knots=BIAS_PRIOR_KNOTS)
+    out[:, 4] = rate**2
+    pos = np.searchsorted(kt, t)
+    before = np.where(pos > 0, t - kt[np.maximum(pos - 1, 0)], np.inf)
+    after = np.where(pos < kt.size, kt[np.minimum(pos, kt.size - 1)] - t, np.inf)
+    inside = np.isfinite(before) & np.isfinite(after)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bridge = np.where(inside, before * after / np.maximum(before + after, 1e-12), 0.0)
+    out[:, 3] = np.maximum(np.where(inside, bridge, np.minimum(before, after)), 0.0)
+    return out
+
+
+def offset_sigma(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
+    """Standard uncertainty [N] of the sensor offset (force axes of S) at times t:
+    the knot noise and a random walk of the run's drift rate over the age
+    (:func:`offset_terms`)."""
+    terms = offset_terms(log, entry, t)
+    return np.sqrt(terms[:, :3] ** 2 + terms[:, 4:5] * terms[:, 3:4])
+
+
 def remove_bias_drift(
     robot: RobotModel, log: ProbeLog, **options
 ) -> tuple[ProbeLog, BiasDrift]:

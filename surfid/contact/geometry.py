@@ -522,7 +522,6 @@ def contact_geometry(
     if compensate_spring:
         velocity -= tip_velocity(t, np.nan_to_num(compression)[:, None] * push_base + nan3,
                                  cutoff=velocity_cutoff, valid=allowed, max_gap=max_gap)
-    speed = np.linalg.norm(velocity, axis=1)
     corrected = force_base
     # sliding happens in the tangent plane: a velocity mostly along the force
     # (within the friction cone, atan(mu), of the normal) is the spring and the

@@ -70,7 +70,7 @@ class FitData:
         Inlier masks index ``points_base``.
     stderr_inflation : tuple of float
         Factor applied to each fit's covariance for correlated residuals
-        (:func:`surfid.pipeline.autocorrelation_time`); 1 if not applied.
+        (:func:`surfid.fit.probing.autocorrelation_time`); 1 if not applied.
     segments : tuple of (float, float, int)
         ``(t_start, t_end, run)`` of each contact [s].
     thresholds : mapping

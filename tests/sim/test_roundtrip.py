@@ -16,9 +16,7 @@ import dataclasses
 
 import pytest
 
-from surfid.sim.accuracy import target_failures
-
-from .truth_compare import errors_from_report, match, true_surfaces
+from .truth_compare import assert_recovered, true_surfaces
 
 SCENES = ("plane", "cylinder", "sphere", "multi")
 FORMATS = ("exc", "mat", "plog")
@@ -49,12 +47,4 @@ def test_simulate_ingest_fit(scene_name, fmt, robot, tmp_path, runner):
     report = identify(session, robot=robot, seed=0).report
     truths = true_surfaces(truth)
     surfaces = report["surfaces"]
-    found, extra = match(surfaces, truths)
-    assert not extra, f"spurious surfaces: {[surfaces[k]['kind'] for k in extra]}"
-    assert sorted(found) == list(range(len(truths))), "a true surface was not identified"
-    for j, k in found.items():
-        true, s = truths[j], surfaces[k]
-        assert s["kind"] == true["kind"], true["name"]
-        err, se = errors_from_report(s, true)
-        assert not target_failures(true["kind"], err, se, true.get("radius")), (
-            true["name"], err, se)
+    assert_recovered(surfaces, truths)

@@ -16,9 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from surfid.sim.accuracy import target_failures
-
-from .truth_compare import errors_from_report, match, true_surfaces
+from .truth_compare import assert_recovered, true_surfaces
 
 SAMPLES = ("thesis_cylinder.txt", "thesis_plane.mat", "sphere.txt", "multi.txt",
            "plane_touch.plog")
@@ -39,15 +37,7 @@ def test_fit_recovers_the_truth(name, repo_dir, tmp_path, runner):
     report = json.loads((out / "report.json").read_text())
     truths = true_surfaces(log.with_name(name + ".truth.json"))
     surfaces = report["surfaces"]
-    found, extra = match(surfaces, truths)
-    assert not extra, f"spurious surfaces: {[surfaces[k]['kind'] for k in extra]}"
-    assert sorted(found) == list(range(len(truths))), "a true surface was not identified"
-    for j, k in found.items():
-        true, s = truths[j], surfaces[k]
-        assert s["kind"] == true["kind"], true["name"]
-        err, se = errors_from_report(s, true)
-        assert not target_failures(true["kind"], err, se, true.get("radius")), (
-            true["name"], err, se)
+    assert_recovered(surfaces, truths)
 
 
 def test_payload_sweep_gives_the_true_payload(repo_dir, runner):

@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from surfid.sim.accuracy import target_failures
+
 
 def unit(v) -> np.ndarray:
     v = np.asarray(v, float)
@@ -117,3 +119,16 @@ def match(surfaces: list[dict], truths: list[dict]) -> tuple[dict, list]:
         else:
             best[j] = k
     return best, extra
+
+
+def assert_recovered(surfaces: list[dict], truths: list[dict]) -> None:
+    """Every true surface identified once, with its kind, within the accuracy targets."""
+    found, extra = match(surfaces, truths)
+    assert not extra, f"spurious surfaces: {[surfaces[k]['kind'] for k in extra]}"
+    assert sorted(found) == list(range(len(truths))), "a true surface was not identified"
+    for j, k in found.items():
+        true, s = truths[j], surfaces[k]
+        assert s["kind"] == true["kind"], true["name"]
+        err, se = errors_from_report(s, true)
+        assert not target_failures(true["kind"], err, se, true.get("radius")), (
+            true["name"], err, se)

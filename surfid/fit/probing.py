@@ -1,0 +1,455 @@
+"""Fitting contact points that come from a probing session.
+
+Contact points are not the independent samples :mod:`surfid.fit`'s fitters
+assume: neighbouring samples along the path share the filtered force noise and
+the controller's slow errors, and all samples of a run share the sensor
+offset's error, which no residual shows. This module corrects for both, on
+the surfaces :func:`surfid.fit.extract_surfaces` found:
+
+- :func:`inflate_for_correlation`: the covariance times the residuals'
+  integrated autocorrelation time in time order (:func:`autocorrelation_time`);
+- :func:`add_offset_covariance`: the sensor offset's uncertainty
+  (:func:`surfid.calibration.bias.offset_terms`) propagated to the parameters
+  by refitting perturbed points and normals;
+- :func:`reselect_models`: the model selection again with the effective
+  sample size, so slow structured errors of a flat board do not make it a
+  cylinder of huge radius, and a curved surface does not swallow two planes;
+- :func:`merge_patches`: one object probed in separate patches made one
+  surface again.
+
+:func:`surfid.pipeline.analyse_logs` runs them in that order; see
+``docs/fit.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol
+
+import numpy as np
+
+from surfid.calibration.bias import BIAS_DRIFT_RATE
+from surfid.errors import FitError
+
+
+class Thresholds(Protocol):
+    """The fit settings used here (as :class:`surfid.pipeline.FitOptions` has them)."""
+
+    distance_threshold: float
+    angle_threshold: float
+    min_inliers: int
+
+
+class NoteSink(Protocol):
+    """Where notes for the report go (``add(kind, step, message, count=...)``)."""
+
+    def add(self, kind: str, step: str, message: str, *, count: int = 1) -> None: ...
+
+
+BIAS_BLOCKS = 6
+"""Blocks of the random-walk drift in :func:`offset_covariance` (by age quantiles)."""
+
+
+def offset_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force, terms,
+                     robot, opts: Thresholds) -> np.ndarray | None:
+    """Covariance of a model's local parameters due to the sensor-offset uncertainty.
+
+    The offset error of a sample is the knot error (common to all samples)
+    plus the drift since the knot, a random walk in the age of the estimate:
+    modelled as independent increments over :data:`BIAS_BLOCKS` age blocks,
+    each shared by all samples older than the block's start. Along z_S it
+    changes the spring compression (1 N is 2.9 mm along the tool axis: plane
+    offset, radius); across it turns every force-direction normal by
+    ``b / |F|``, and a drift between two raster lines turns them differently,
+    which reads as curvature. The sensitivity of the local parameters to each
+    (axis, block) perturbation comes from refitting perturbed points and
+    normals (finite differences). None if it cannot be computed.
+    """
+    from surfid.fit import refine
+    from surfid.fit.local import local_parameters
+
+    if x.shape[0] < 10:
+        return None
+    k = robot.tool.spring_constant
+    tip = robot.tool.tip_radius
+    q = float(np.average(terms[:, 4], weights=w)) if terms.shape[1] > 4 else BIAS_DRIFT_RATE**2
+    frame = np.asarray(frame)
+
+    def solve(xx, nn):
+        g = refine(xx, nn, model, distance_threshold=opts.distance_threshold * 10,
+                   angle_threshold=min(opts.angle_threshold * 3, math.radians(80)),
+                   sigma_d=sigma_d, sigma_n=sigma_n, weights=w, reclassify=False)
+        return local_parameters(g.model, frame)
+
+    try:
+        base = solve(x, n)
+    except FitError:
+        return None
+    fnorm = np.maximum(np.linalg.norm(f, axis=1), 1e-6)
+    age = terms[:, 3]
+    sig_knot = np.sqrt(np.average(terms[:, :3] ** 2, axis=0, weights=w))
+    edges = np.unique(np.concatenate([[0.0], np.quantile(age, np.linspace(0, 1, BIAS_BLOCKS + 1))]))
+    # (selection of samples, variance) of each perturbation
+    parts = [(np.ones(x.shape[0], bool), sig_knot)]
+    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        if hi > lo:
+            parts.append((age > lo, np.full(3, q * (hi - lo)) ** 0.5))
+    delta = 0.05  # [N]
+    cov = np.zeros((base.size, base.size))
+    for sel, sig in parts:
+        for c in range(3):
+            if sig[c] <= 0 or not sel.any():
+                continue
+            e = rot[:, :, c] * delta * sel[:, None]  # offset on axis c of S, base axes
+            dn = (e - np.einsum("ij,ij->i", e, n)[:, None] * n) / fnorm[:, None]
+            dn[~use_force] = 0.0
+            # an offset +delta on Fz_S lowers the normal force -Fz by delta: less
+            # compression, the ball centre further along +z_S (into the surface)
+            dp = (delta * sel * rot[:, c, 2] / k)[:, None] * rot[:, :, 2] - tip * dn
+            try:
+                th = solve(x + dp, n + dn)
+            except FitError:
+                continue
+            jac = (th - base) / delta
+            cov += sig[c] ** 2 * np.outer(jac, jac)
+    return cov
+
+
+def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_force,
+                         terms, robot, opts: Thresholds):
+    """Add the sensor-offset uncertainty (:func:`offset_covariance`) to a fit.
+
+    An offset error is invisible in the residuals, so neither the fitter's
+    covariance nor the autocorrelation inflation sees it.
+    """
+    import dataclasses
+
+    inl = np.flatnonzero(np.asarray(fit.inliers, bool))
+    if inl.size < 10 or terms.shape[0] != points.shape[0]:
+        return fit
+    cov_sys = offset_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, points[inl],
+                               normals[inl], weights[inl], force_base[inl], rot[inl],
+                               use_force[inl], terms[inl], robot, opts)
+    if cov_sys is None or not np.all(np.isfinite(cov_sys)):
+        return fit
+    cov = np.asarray(fit.covariance) + cov_sys
+    stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
+              for j, name in enumerate(fit.param_names)}
+    return dataclasses.replace(fit, covariance=cov, stderr=stderr)
+
+
+def time_ordered_tau(fit, x, n, t, r) -> float:
+    """Autocorrelation time of a fit's residuals over points x, n in time order."""
+    from surfid.fit.local import residuals
+
+    order = np.lexsort((t, r))
+    d, _ = residuals(fit.model, x[order], n[order])
+    dn = n[order] - fit.model.normal_at(x[order])
+    fr = np.asarray(fit.frame)
+    return float(max(autocorrelation_time(d), autocorrelation_time(dn @ fr[:3, 0]),
+                     autocorrelation_time(dn @ fr[:3, 1])))
+
+
+def robust_cost(model, x, n, w, sd: float, sn: float, td: float, ta: float,
+                 claim=None) -> float:
+    """Truncated chi-square of :func:`surfid.fit.robust_bic` (without the penalty).
+
+    Points outside either threshold, or not in ``claim``, cost as much as a
+    point at the thresholds.
+    """
+    from surfid.fit.local import residuals
+
+    d, cos = residuals(model, x, n)
+    inl = (np.abs(d) <= td) & (cos >= math.cos(ta))
+    if claim is not None:
+        inl &= claim
+    chi = d * d / sd**2 + (2.0 - 2.0 * cos) / sn**2
+    cap = (td / sd) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sn**2
+    return float(np.sum(w * np.where(inl, chi, cap)))
+
+
+LINE_WIDTH = 5e-3
+"""Width [m] (4 standard deviations across the main direction, in the surface)
+below which a plane's points are one probing line, whose curvature across the
+line is unobserved (:func:`line_width`)."""
+
+
+def line_width(x: np.ndarray) -> float:
+    """Spread [m] of points across their main direction within their best plane
+    (4 times the middle singular value of the centred points / sqrt(n))."""
+    x = np.asarray(x, float)
+    if x.shape[0] < 3:
+        return 0.0
+    sv = np.linalg.svd(x - x.mean(axis=0), compute_uv=False)
+    return float(4.0 * sv[1] / math.sqrt(x.shape[0]))
+
+
+FIT_PARAMS = {"plane": 3, "sphere": 4, "cylinder": 5}
+"""Parameter count of each kind (as ``Primitive.n_params``)."""
+
+
+CURVATURE_SIGMA = 3.0
+"""A cylinder or sphere is kept over a plane only if its curvature 1/R differs from
+zero by more than this many standard errors, i.e. R > 3 stderr(R) (with the
+stderr corrected for correlated residuals)."""
+
+
+def reselect_models(fits, points, normals, weights, point_time, point_run, kinds, opts: Thresholds,
+              seed, col: NoteSink, extras=None):
+    """Re-run the model selection of each surface with the effective sample size.
+
+    The robust BIC of :func:`surfid.fit.select_model` charges ``ln n`` per
+    parameter for n independent points. Contact points are correlated along
+    the path (``tau`` neighbouring points carry about one point's worth of
+    information, :func:`autocorrelation_time`), so slow structured errors of a
+    flat board let a cylinder or sphere of huge radius win by many ``ln n``,
+    and a curved surface can swallow two planes meeting at an edge. Here every
+    requested kind is fitted to the surface's inliers, and (for a curved
+    surface, when planes are requested) so is a split into planes
+    (:func:`surfid.fit.extract_surfaces`); each is scored as
+    ``chi2 / tau + k ln(n / tau)`` with common noise levels and the lowest
+    wins; a curved winner must also have a significant curvature
+    (:data:`CURVATURE_SIGMA`), else the plane is kept.
+    """
+    import dataclasses
+
+    from surfid.fit import extract_surfaces, fit_cylinder, fit_plane, fit_sphere
+
+    fitters = {"plane": fit_plane, "cylinder": fit_cylinder, "sphere": fit_sphere}
+    td, ta = opts.distance_threshold, opts.angle_threshold
+    gen = np.random.default_rng(seed)
+    out = []
+    for i, f in enumerate(fits):
+        idx = np.flatnonzero(np.asarray(f.inliers, bool))
+        x, n, w = points[idx], normals[idx], weights[idx]
+        t, r = point_time[idx], point_run[idx]
+        # a kind with more parameters than f lost already with tau = 1 and loses
+        # more clearly with tau > 1; only simpler kinds (and f's own) compete
+        cands = [[f]]
+        simpler = [k for k in dict.fromkeys(kinds) if FIT_PARAMS[k] < FIT_PARAMS[f.kind]]
+        if not simpler:
+            out.append(f)
+            continue
+        for kind in simpler:
+            try:
+                cands.append([fitters[kind](x, n, distance_threshold=td, angle_threshold=ta,
+                                            rng=gen.spawn(1)[0], weights=w,
+                                            min_inliers=min(opts.min_inliers, idx.size))])
+            except FitError:
+                continue
+        if f.kind != "plane" and "plane" in kinds:
+            try:
+                parts = extract_surfaces(x, n, distance_threshold=td, angle_threshold=ta,
+                                         kinds=["plane"], min_inliers=opts.min_inliers,
+                                         max_surfaces=4, rng=gen.spawn(1)[0], weights=w)
+            except FitError:
+                parts = []
+            if len(parts) >= 2:
+                cands.append(parts)
+        if len(cands) < 2:
+            out.append(f)
+            continue
+        tau = time_ordered_tau(f, x, n, t, r)
+        sd = min(c.sigma_d for group in cands for c in group)
+        sn = min(c.sigma_n for group in cands for c in group)
+        sw = float(np.sum(w))
+        scores = []
+        for group in cands:
+            if len(group) == 1:
+                chi2 = robust_cost(group[0].model, x, n, w, sd, sn, td, ta)
+            else:  # each point costs what the part claiming it says; unclaimed: the cap
+                owner = np.full(idx.size, -1)
+                for k, part in enumerate(group):
+                    owner[np.asarray(part.inliers, bool) & (owner < 0)] = k
+                chi2 = sum(robust_cost(part.model, x, n, w * (owner == k), sd, sn, td, ta,
+                                        claim=owner == k) for k, part in enumerate(group))
+                cap = (td / sd) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sn**2
+                chi2 += float(np.sum(w[owner < 0])) * cap
+            k_params = sum(c.model.n_params for c in group)
+            scores.append(chi2 / tau + k_params * math.log(max(sw / tau, 1.0)))
+        order = np.argsort(scores)
+        best = cands[int(order[0])]
+        plane = next((g for g in cands if len(g) == 1 and g[0].kind == "plane"), None)
+        if len(best) == 1 and best[0].kind != "plane" and plane is not None:
+            # curvature 1/R significant only if R / stderr(R) > CURVATURE_SIGMA
+            se_r = float(best[0].stderr.get("radius", math.inf)) * math.sqrt(tau)
+            if extras is not None:  # and the sensor-offset uncertainty
+                se_r = math.hypot(se_r, offset_radius_stderr(best[0], idx, x, n, w, extras,
+                                                            opts))
+            if not best[0].model.radius > CURVATURE_SIGMA * se_r:
+                best = plane
+        if len(best) == 1 and best[0].kind == f.kind:
+            out.append(f)
+            continue
+        for part in best:
+            full = np.zeros(points.shape[0], bool)
+            full[idx[np.asarray(part.inliers, bool)]] = True
+            out.append(dataclasses.replace(part, inliers=full, n_inliers=int(full.sum())))
+        what = (f"a {best[0].kind}" if len(best) == 1
+                else f"{len(best)} planes (meeting at edges)")
+        col.add("info", "fit", f"surface {i}: {what} explain(s) its {idx.size} points better "
+                f"than the {f.kind} chosen first, once their correlation along the path is "
+                f"accounted for (effective sample size n / {tau:.0f}); kept instead",
+                count=idx.size)
+    return out
+
+
+def offset_radius_stderr(fit, idx, x, n, w, extras, opts: Thresholds) -> float:
+    """Standard error of a curved fit's radius due to the sensor offset (0 if unknown)."""
+    force_base, rot, use_force, terms, robot = extras
+    if terms.shape[0] <= int(idx.max(initial=0)):
+        return 0.0
+    sub = np.asarray(fit.inliers, bool)
+    if sub.size != x.shape[0]:  # the surface's own fit: a mask over all points
+        sub = sub[idx]
+    j = idx[sub]
+    cov = offset_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, x[sub], n[sub],
+                           w[sub], force_base[j], rot[j], use_force[j], terms[j], robot, opts)
+    if cov is None:
+        return 0.0
+    r = list(fit.param_names).index("radius")
+    return float(math.sqrt(max(cov[r, r], 0.0)))
+
+
+MERGE_FRACTION = 0.9
+"""Fraction of a surface's inliers that must be inliers of an earlier surface of
+the same kind for the two to be merged (the same object probed in patches)."""
+
+
+def merge_patches(fits, points, normals, weights, opts: Thresholds, col: NoteSink):
+    """Merge later surfaces into earlier ones of the same kind that explain them.
+
+    :func:`surfid.fit.extract_surfaces` keeps the largest spatially connected
+    part of each model's inliers, so one object probed in separate patches
+    (a contact lost and found again elsewhere) comes out as several surfaces
+    with nearly the same parameters. A later surface is merged into an
+    earlier one when at least :data:`MERGE_FRACTION` of its inliers pass the
+    earlier model's inlier tests; the union is then refined.
+    """
+    import dataclasses
+
+    from surfid.fit import classify, refine
+
+    out: list = []
+    for f in fits:
+        inl = np.asarray(f.inliers, bool)
+        target = None
+        for k, g in enumerate(out):
+            if g.kind != f.kind:
+                continue
+            ok = classify(g.model, points[inl], normals[inl], opts.distance_threshold,
+                          opts.angle_threshold)
+            if ok.mean() >= MERGE_FRACTION:
+                target = k
+                break
+        if target is None:
+            out.append(f)
+            continue
+        g = out[target]
+        union = np.asarray(g.inliers, bool) | inl
+        idx = np.flatnonzero(union)
+        try:
+            merged = refine(points[idx], normals[idx], g.model,
+                            distance_threshold=opts.distance_threshold,
+                            angle_threshold=opts.angle_threshold, weights=weights[idx])
+        except FitError as err:
+            col.add("warning", "fit", f"a second {f.kind} matching surface {target} could not be "
+                    f"merged into it ({err}); kept separately")
+            out.append(f)
+            continue
+        full = np.zeros(points.shape[0], bool)
+        full[idx[np.asarray(merged.inliers, bool)]] = True
+        out[target] = dataclasses.replace(merged, inliers=full, n_inliers=int(full.sum()))
+        col.add("info", "fit", f"{f.n_inliers} points of a second {f.kind} patch merged into "
+                f"surface {target}: the same {f.kind} probed in separate patches",
+                count=f.n_inliers)
+    return out
+
+
+def autocorrelation_time(r: np.ndarray, max_lag: int | None = None) -> float:
+    """Integrated autocorrelation time ``1 + 2 Σ ρ_k`` of a series (>= 1).
+
+    The sum runs over lags ``k >= 1`` until the first non-positive
+    autocorrelation (Geyer's initial positive sequence, simplified) or
+    ``max_lag`` (default n / 10). The variance of a mean of n correlated
+    values is that of n / tau independent ones.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> round(autocorrelation_time(rng.normal(size=20000)), 1)
+    1.0
+    >>> x = np.repeat(rng.normal(size=2000), 10)  # blocks of 10 equal values
+    >>> 8 < autocorrelation_time(x) < 12
+    True
+    """
+    x = np.asarray(r, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    n = x.size
+    if n < 8:
+        return 1.0
+    x = x - x.mean()
+    var = float(x @ x)
+    if var <= 0.0:
+        return 1.0
+    m = 1 << int(np.ceil(np.log2(2 * n)))
+    f = np.fft.rfft(x, m)
+    acf = np.fft.irfft(f * np.conj(f), m)[:n] / var
+    k_max = max(1, n // 10) if max_lag is None else int(max_lag)
+    tau = 1.0
+    for k in range(1, min(k_max, n - 1) + 1):
+        if acf[k] <= 0.0:
+            break
+        tau += 2.0 * float(acf[k])
+    return max(tau, 1.0)
+
+
+def inflate_for_correlation(fit, points, normals, point_time, point_run):
+    """Scale a fit's covariance by the autocorrelation time of its residuals.
+
+    The fitter treats points as independent; contact points of a filtered,
+    controlled contact are not (neighbouring samples share the filtered
+    noise and the controller's slow errors). The residuals (distance and the
+    two tangential normal components, in time order within each run) give
+    the integrated autocorrelation time tau, the largest of the three scales
+    the covariance (standard errors by sqrt(tau)). Recorded in the report as
+    ``stderr_inflation``.
+    """
+    import dataclasses
+
+    from surfid.fit.local import residuals
+
+    inl = np.asarray(fit.inliers, bool)
+    order = np.lexsort((point_time[inl], point_run[inl]))
+    x, n = points[inl][order], normals[inl][order]
+    d, _ = residuals(fit.model, x, n)
+    model_n = fit.model.normal_at(x)
+    dn = n - model_n
+    fr = np.asarray(fit.frame)
+    taus = [autocorrelation_time(d), autocorrelation_time(dn @ fr[:3, 0]),
+            autocorrelation_time(dn @ fr[:3, 1])]
+    tau = float(max(taus))
+    cov = np.asarray(fit.covariance) * tau
+    stderr = {k: float(v) * math.sqrt(tau) for k, v in dict(fit.stderr).items()}
+    return dataclasses.replace(fit, covariance=cov, stderr=stderr), tau
+
+
+__all__ = [
+    "BIAS_BLOCKS",
+    "CURVATURE_SIGMA",
+    "FIT_PARAMS",
+    "LINE_WIDTH",
+    "MERGE_FRACTION",
+    "NoteSink",
+    "Thresholds",
+    "add_offset_covariance",
+    "autocorrelation_time",
+    "inflate_for_correlation",
+    "line_width",
+    "merge_patches",
+    "offset_covariance",
+    "offset_radius_stderr",
+    "reselect_models",
+    "robust_cost",
+    "time_ordered_tau",
+]
