@@ -543,6 +543,33 @@ def _check_bias_extrapolation(robot, bias, seg, col: _Collector, run) -> None:
             "contacts", run=run)
 
 
+def _source_date_epoch() -> int | None:
+    """``$SOURCE_DATE_EPOCH`` [s] if set (reproducible outputs), else None."""
+    text = os.environ.get("SOURCE_DATE_EPOCH")
+    if text is None or text == "":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        raise PipelineError(f"SOURCE_DATE_EPOCH: expected whole seconds since 1970-01-01 UTC, "
+                            f"got {text!r}") from None
+
+
+def _created_utc() -> str:
+    """The report's creation time: now, or ``$SOURCE_DATE_EPOCH`` when set."""
+    epoch = _source_date_epoch()
+    when = datetime.now(UTC) if epoch is None else datetime.fromtimestamp(epoch, UTC)
+    return when.isoformat(timespec="seconds")
+
+
+def _timings(col: _Collector) -> dict[str, float]:
+    """Step timings [s] for the report; none when ``$SOURCE_DATE_EPOCH`` asks for
+    reproducible outputs (they are the only other thing that changes run to run)."""
+    if _source_date_epoch() is not None:
+        return {}
+    return {k: round(v, 4) for k, v in col.timing.items()}
+
+
 def _payload_dict(robot) -> dict[str, Any]:
     p = robot.payload
     return {"mass_kg": float(p.mass), "cog_m": [float(x) for x in p.cog],
@@ -689,7 +716,7 @@ def identify(
     report: dict[str, Any] = {
         "schema_version": SCHEMA_VERSION,
         "surfid_version": __version__,
-        "created_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+        "created_utc": _created_utc(),
         "input": {
             "path": str(input_path),
             "sha256": _sha256(input_path),
@@ -715,7 +742,7 @@ def identify(
 
     report["warnings"] = list(col.notes)
     col.timing["identify"] = time.perf_counter() - started
-    report["timing_s"] = {k: round(v, 4) for k, v in col.timing.items()}
+    report["timing_s"] = _timings(col)
     return FitReport(report=json_safe(report), outdir=None, files=(), fits=data.fits, data=data)
 
 
@@ -791,7 +818,7 @@ def run_fit(
         report["warnings"] = col.notes
         report["outputs"] = sorted(p.name for p in files) + ["report.json"]
         col.timing["total"] = time.perf_counter() - started
-        report["timing_s"] = {k: round(v, 4) for k, v in col.timing.items()}
+        report["timing_s"] = _timings(col)
         report = json_safe(report)
         import json
 

@@ -252,3 +252,22 @@ def test_reselection_prefers_a_plane_over_a_flat_cylinder():
     assert out.kind == "plane"
     assert out.n_inliers == m
     assert "a plane explain(s) its 3000 points better than the cylinder" in col.notes[0]["message"]
+
+
+def test_source_date_epoch_makes_outputs_reproducible(robot, repo_dir, tmp_path, monkeypatch):
+    # SOURCE_DATE_EPOCH (reproducible-builds convention): the creation time is that
+    # instant and the step timings are left out, so two runs give the same bytes
+    log = repo_dir / "sample_logs" / "thesis_plane.mat"
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "946684800")
+    a = run_fit(log, tmp_path / "a", robot=robot)
+    b = run_fit(log, tmp_path / "b", robot=robot)
+    assert a.report["created_utc"] == "2000-01-01T00:00:00+00:00"
+    assert a.report["timing_s"] == {}
+    names = sorted(p.name for p in (tmp_path / "a").iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "b").iterdir()) and "report.json" in names
+    for name in names:
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "yesterday")
+    with pytest.raises(PipelineError, match="SOURCE_DATE_EPOCH: expected whole seconds"):
+        run_fit(log, tmp_path / "c", robot=robot)
+    assert not (tmp_path / "c").exists()
