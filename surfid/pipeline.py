@@ -198,11 +198,12 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _read(input_path: Path, robot, fmt: str | None, col: _Collector) -> tuple[list[ProbeLog], str]:
+def _read(input_path: Path, robot, fmt: str | None, col: _Collector,
+          options=None) -> tuple[list[ProbeLog], str]:
     from surfid.io import detect_format, read_log
 
     name = fmt or detect_format(input_path)
-    logs = read_log(input_path, robot, format=name)
+    logs = read_log(input_path, robot, format=name, options=options)
     if not logs:
         raise PipelineError(f"{input_path}: the reader returned no run")
     return logs, name
@@ -642,6 +643,8 @@ def identify(
     progress: Progress | None = None,
     format: str | None = None,  # noqa: A002 - mirrors --format
     options: FitOptions | None = None,
+    read_options=None,
+    logs: Sequence[ProbeLog] | None = None,
     _collector: _Collector | None = None,
 ) -> FitReport:
     """Steps 1–6 of :func:`run_fit` without writing anything.
@@ -670,7 +673,13 @@ def identify(
 
     step("read")
     t0 = time.perf_counter()
-    logs, fmt = _read(input_path, robot, format, col)
+    if logs is None:
+        logs, fmt = _read(input_path, robot, format, col, read_options)
+    else:
+        logs = list(logs)
+        if not logs:
+            raise PipelineError(f"{input_path}: no run given")
+        fmt = format or logs[0].format
     col.timing["read"] = time.perf_counter() - t0
     data, contact, wrench = analyse_logs(logs, robot, kinds=kinds, seed=seed, options=opts,
                                          progress=progress, collector=col)
@@ -758,6 +767,8 @@ def run_fit(
     format: str | None = None,  # noqa: A002 - mirrors --format
     overwrite: bool = False,
     options: FitOptions | None = None,
+    read_options=None,
+    logs: Sequence[ProbeLog] | None = None,
 ) -> FitReport:
     """Identify the surfaces probed in a log and write every output into ``outdir``.
 
@@ -785,6 +796,13 @@ def run_fit(
     overwrite : bool
         Replace an existing non-empty ``outdir``.
     options : FitOptions, optional
+    read_options : surfid.io.base.ReadOptions, optional
+        Defect handling of the reader (``--skip-bad-lines``, ``--time-repair``,
+        ``--split-runs``); the default raises on every defect.
+    logs : sequence of ProbeLog, optional
+        The runs of ``input_path`` already read (with ``read_options``), so
+        a caller that read them (a batch's ingest step) does not read the
+        file twice; ``input_path`` still names the input in the report.
 
     Returns
     -------
@@ -806,7 +824,8 @@ def run_fit(
     _prepare_outdir(outdir, overwrite)
     col = _Collector()
     result = identify(input_path, robot=robot, kinds=kinds, nominal=nominal, seed=seed,
-                      progress=progress, format=format, options=opts, _collector=col)
+                      progress=progress, format=format, options=opts,
+                      read_options=read_options, logs=logs, _collector=col)
     report = dict(result.report)
     data = result.data
     if progress is not None:

@@ -309,6 +309,7 @@ def _run_steps(task: SessionTask, tmp: Path) -> dict[str, Any]:
     import dataclasses
 
     from surfid.io import detect_format, read_log
+    from surfid.io.base import ReadOptions
 
     pipe = task.pipeline
     path = Path(task.input_path)
@@ -321,17 +322,14 @@ def _run_steps(task: SessionTask, tmp: Path) -> dict[str, Any]:
         )
     record: dict[str, Any] = {"format": fmt, "steps": {}}
     logs = None
-    options = None
     extra: dict[str, bytes] = {}
+    ing = pipe.ingest  # its defect handling applies to every step that reads the log
+    options = ReadOptions(
+        skip_bad_lines=ing.skip_bad_lines,
+        time_repair=ing.time_repair,  # type: ignore[arg-type]
+        split_runs=ing.split_runs,
+    )
     if "ingest" in pipe.steps or "payload" in pipe.steps:
-        from surfid.io.base import ReadOptions
-
-        ing = pipe.ingest
-        options = ReadOptions(
-            skip_bad_lines=ing.skip_bad_lines,
-            time_repair=ing.time_repair,  # type: ignore[arg-type]
-            split_runs=ing.split_runs,
-        )
         logs = read_log(path, robot, format=fmt, options=options)
         record["steps"]["ingest"] = {
             "runs": len(logs),
@@ -370,6 +368,8 @@ def _run_steps(task: SessionTask, tmp: Path) -> dict[str, Any]:
             seed=fit.seed,
             format=fmt,
             options=fit.options(),
+            read_options=options,
+            logs=logs,  # as the ingest step read them: the file is read once
         )
         report = res.report
         record["steps"]["fit"] = {

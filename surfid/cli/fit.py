@@ -11,7 +11,14 @@ import sys
 
 import click
 
-from surfid.cli.options import json_opt, overwrite_opt, robot_opt, seed_opt
+from surfid.cli.options import (
+    json_opt,
+    make_read_options,
+    overwrite_opt,
+    read_options_opt,
+    robot_opt,
+    seed_opt,
+)
 
 KIND_NAMES = ("plane", "cylinder", "sphere")
 
@@ -116,15 +123,17 @@ def _summary(result) -> list[str]:
 @overwrite_opt
 @click.option("--format", "fmt", default=None, metavar="NAME",
               help="Input format (default: detected from the content).")
+@read_options_opt
 @click.option("--no-progress", is_flag=True, help="No progress bar on stderr.")
 @click.pass_context
 def fit(ctx: click.Context, input_path: str, outdir: str, robot_name: str,
         kinds: tuple[str, ...], nominal: str | None, seed: int, as_json: bool,
-        overwrite: bool, fmt: str | None, no_progress: bool) -> None:
+        overwrite: bool, fmt: str | None, skip_bad_lines: bool, time_repair: str,
+        split_runs: bool, no_progress: bool) -> None:
     """Identify the planes, cylinders and spheres probed in INPUT.
 
-    INPUT is a lab log in any supported format (read on the fly) or a session
-    file. Writes OUTDIR/report.json (SI, schema docs/report.schema.json),
+    INPUT is a lab log in any supported format (read on the fly, with the
+    same defect handling as surfid ingest) or a session file. Writes OUTDIR/report.json (SI, schema docs/report.schema.json),
     report.html, surfaces.glb/.ply/.stl, contacts.ply, scene.mcap, cell.toml,
     cell.mod (ABB RAPID) and cell_tf.yaml (ROS 2). Nothing is left in OUTDIR
     if it fails. The summary printed is in mm and degrees; --json prints
@@ -140,7 +149,9 @@ def fit(ctx: click.Context, input_path: str, outdir: str, robot_name: str,
     progress = _Progress(enabled=not (no_progress or quiet) and sys.stderr.isatty())
     try:
         result = run_fit(input_path, outdir, robot=robot, kinds=kinds, nominal=nominal,
-                         seed=seed, progress=progress, format=fmt, overwrite=overwrite)
+                         seed=seed, progress=progress, format=fmt, overwrite=overwrite,
+                         read_options=make_read_options(skip_bad_lines, time_repair,
+                                                        split_runs))
     finally:
         progress.close()
     if as_json:

@@ -13,7 +13,14 @@ from typing import Any
 
 import click
 
-from surfid.cli.options import json_opt, load_robot_or_fail, overwrite_opt, robot_opt
+from surfid.cli.options import (
+    json_opt,
+    load_robot_or_fail,
+    make_read_options,
+    overwrite_opt,
+    read_options_opt,
+    robot_opt,
+)
 from surfid.errors import SurfidError
 
 format_opt = click.option(
@@ -80,23 +87,7 @@ def _plan(inputs: list[Path], output: Path) -> tuple[Path, str | None]:
 )
 @robot_opt
 @format_opt
-@click.option(
-    "--skip-bad-lines",
-    is_flag=True,
-    help="Skip (and report) data lines with the wrong number of fields.",
-)
-@click.option(
-    "--time-repair",
-    type=click.Choice(["error", "split", "repair"]),
-    default="error",
-    show_default=True,
-    help="Non-monotonic or duplicated stamps: fail, start a new run, or drop.",
-)
-@click.option(
-    "--split-runs",
-    is_flag=True,
-    help="Split concatenated runs (time restarting) into separate sessions.",
-)
+@read_options_opt
 @overwrite_opt
 def ingest(
     logs: tuple[Path, ...],
@@ -118,18 +109,13 @@ def ingest(
     Example: surfid ingest sample_logs/*.txt -o sessions/
     """
     from surfid.io import read_log
-    from surfid.io.base import ReadOptions
     from surfid.session_file import write_session
 
     _check_format(fmt)
     inputs = list(logs)
     out_dir, single_name = _plan(inputs, output)
     robot = load_robot_or_fail(robot_name)
-    options = ReadOptions(
-        skip_bad_lines=skip_bad_lines,
-        time_repair=time_repair,  # type: ignore[arg-type]
-        split_runs=split_runs,
-    )
+    options = make_read_options(skip_bad_lines, time_repair, split_runs)
     created_dir = None  # the topmost directory this command creates, removed on failure
     if not out_dir.exists():
         created_dir = out_dir

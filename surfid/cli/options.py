@@ -23,6 +23,31 @@ overwrite_opt = click.option(
 )
 
 
+def read_options_opt(func):
+    """The readers' defect handling (``surfid.io.base.ReadOptions``) as three options:
+    ``--skip-bad-lines``, ``--time-repair`` and ``--split-runs``."""
+    for opt in reversed((
+        click.option("--skip-bad-lines", is_flag=True,
+                     help="Skip (and report) data lines with the wrong number of fields."),
+        click.option("--time-repair", type=click.Choice(["error", "split", "repair"]),
+                     default="error", show_default=True,
+                     help="Non-monotonic or duplicated stamps: fail, start a new run, "
+                          "or drop."),
+        click.option("--split-runs", is_flag=True,
+                     help="Split concatenated runs (time restarting) into separate runs."),
+    )):
+        func = opt(func)
+    return func
+
+
+def make_read_options(skip_bad_lines: bool, time_repair: str, split_runs: bool):
+    """``ReadOptions`` from the values of :func:`read_options_opt`."""
+    from surfid.io.base import ReadOptions
+
+    return ReadOptions(skip_bad_lines=skip_bad_lines, time_repair=time_repair,  # type: ignore[arg-type]
+                       split_runs=split_runs)
+
+
 def parse_floats(value: str, n: int, name: str) -> list[float]:
     """Parse ``"a,b,c"`` into ``n`` floats, or raise ``click.BadParameter``."""
     parts = [p for p in value.replace(" ", "").split(",") if p]

@@ -278,3 +278,35 @@ def test_bad_pipeline_is_a_one_line_error(archive, tmp_path):
         in (res.stderr)
     )
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("steps", ['["fit"]', '["ingest", "fit"]'])
+def test_ingest_defect_handling_reaches_the_fit(steps, repo_dir, tmp_path):
+    # a log with a short data line: with [ingest] skip_bad_lines the fit step reads it
+    # the same way (and, after an ingest step, does not read it again); without, it fails
+    from surfid.batch.session import run_session
+
+    text = (repo_dir / "sample_logs" / "multi.txt").read_text().splitlines(keepends=True)
+    data = [i for i, ln in enumerate(text) if ln.strip() and not ln.startswith("%")]
+    bad = data[len(data) // 3]
+    text[bad] = " ".join(text[bad].split()[:-2]) + "\n"
+    archive = tmp_path / "archive"
+    archive.mkdir()
+    (archive / "multi_bad.txt").write_text("".join(text))
+    base = (repo_dir / "pipelines" / "fit_only.toml").read_text()
+    base = base.replace('steps = ["fit"]', f"steps = {steps}")
+    base = base.replace("seed = 0\n", "seed = 0\nwrite_mesh = false\nwrite_mcap = false\n"
+                        "write_html = false\n")
+    for skip, status in ((False, "failed"), (True, "done")):
+        pipe = tmp_path / f"p_{skip}.toml"
+        pipe.write_text(base + f"\n[ingest]\nskip_bad_lines = {str(skip).lower()}\n"
+                        "write_session = false\n")
+        [task] = discover_sessions([archive], load_pipeline(pipe), tmp_path / f"out_{skip}")
+        result = run_session(task)
+        assert result.status == status, result.error
+        if skip:
+            report = json.loads((tmp_path / f"out_{skip}" / "sessions" / task.session_id
+                                 / "report.json").read_text())
+            assert [w["line"] for w in report["warnings"] if w["kind"] == "skip"] == [bad + 1]
+        else:
+            assert f"multi_bad.txt:{bad + 1}:" in result.error

@@ -136,3 +136,24 @@ def test_session_file_input_uses_its_robot(robot, tmp_path, runner):
     assert report["robot"]["name"] == robot.name
     [s] = report["surfaces"]
     assert abs(sum(a * b for a, b in zip(s["normal"], truth.normal, strict=True))) > 0.9999
+
+
+def test_defect_handling_as_in_ingest(plane_log, tmp_path, runner):
+    # a data line with a field missing: refused with its line number, like surfid ingest;
+    # --skip-bad-lines skips it and the report says so
+    src = plane_log[0].read_text().splitlines(keepends=True)
+    data = [i for i, ln in enumerate(src) if ln.strip() and not ln.startswith("%")]
+    bad = data[len(data) // 2]
+    src[bad] = " ".join(src[bad].split()[:-1]) + "\n"
+    log = tmp_path / "bad.txt"
+    log.write_text("".join(src))
+    res = runner.invoke(main, ["fit", str(log), "-o", str(tmp_path / "a"), "--kinds", "plane"])
+    assert res.exit_code != 0
+    assert f"bad.txt:{bad + 1}: expected 13 fields" in res.output
+    assert not (tmp_path / "a").exists()
+    res = runner.invoke(main, ["fit", str(log), "-o", str(tmp_path / "b"), "--kinds", "plane",
+                               "--skip-bad-lines", "--json"])
+    assert res.exit_code == 0, res.output
+    report = json.loads(res.output)
+    skips = [w for w in report["warnings"] if w["kind"] == "skip" and w["step"] == "ingest"]
+    assert [w["line"] for w in skips] == [bad + 1]
