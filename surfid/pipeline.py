@@ -871,12 +871,8 @@ def _write_outputs(tmp: Path, report: dict, data, opts: FitOptions, col: _Collec
         files.append(write_scene(tmp / "scene.mcap", report, data))
     t2 = time.perf_counter()
     if opts.write_cell and data.fits:
-        from surfid.workcell import (
-            cell_toml,
-            frames_from_report,
-            rapid_module,
-            ros2_static_yaml,
-        )
+        from surfid.cell_files import cell_toml, rapid_module, ros2_static_yaml
+        from surfid.workcell import frames_from_report
 
         frames = frames_from_report(report, source=str(input_path))
         payload = dict(report["payload"])

@@ -260,7 +260,7 @@ def test_source_date_epoch_makes_outputs_reproducible(robot, repo_dir, tmp_path,
     log = repo_dir / "sample_logs" / "thesis_plane.mat"
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "946684800")
     a = run_fit(log, tmp_path / "a", robot=robot)
-    b = run_fit(log, tmp_path / "b", robot=robot)
+    run_fit(log, tmp_path / "b", robot=robot)
     assert a.report["created_utc"] == "2000-01-01T00:00:00+00:00"
     assert a.report["timing_s"] == {}
     names = sorted(p.name for p in (tmp_path / "a").iterdir())

@@ -12,19 +12,15 @@ import pytest
 
 from surfid.geometry import Cylinder, Plane, Sphere
 from surfid.geometry_math import matrix_from_quaternion
+from surfid.cell_files import cell_toml, rapid_module, read_cell, ros2_launch_py, ros2_static_yaml
 from surfid.workcell import (
     NominalError,
     NominalSurface,
-    cell_toml,
     compare_to_nominal,
     frame_axes,
     load_nominal,
     match_nominal,
     object_frame,
-    rapid_module,
-    read_cell,
-    ros2_launch_py,
-    ros2_static_yaml,
     rotation_vector,
 )
 from tests.report.synth import write_synthetic

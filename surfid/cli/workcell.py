@@ -122,7 +122,7 @@ def workcell(inputs: tuple[str, ...], output: str, robot_name: str, kinds: str,
     from surfid.cli.fit import KIND_NAMES
     from surfid.errors import SurfidError
     from surfid.robot import load_robot
-    from surfid.workcell import cell_toml, rapid_module, ros2_launch_py, ros2_static_yaml
+    from surfid.cell_files import cell_toml, rapid_module, ros2_launch_py, ros2_static_yaml
 
     kind_list = tuple(dict.fromkeys(k.strip().lower() for k in kinds.split(",") if k.strip()))
     if not kind_list or any(k not in KIND_NAMES for k in kind_list):
