@@ -544,6 +544,16 @@ def _check_bias_extrapolation(robot, bias, seg, col: _Collector, run) -> None:
             "contacts", run=run)
 
 
+def _started(logs: Sequence[ProbeLog]) -> str | None:
+    """When the log was recorded, as its header says (``started``, ``start`` or ``date``)."""
+    for log in logs:
+        for key in ("started", "start", "date"):
+            value = log.meta.get(key)
+            if value:
+                return str(value)
+    return None
+
+
 def _source_date_epoch() -> int | None:
     """``$SOURCE_DATE_EPOCH`` [s] if set (reproducible outputs), else None."""
     text = os.environ.get("SOURCE_DATE_EPOCH")
@@ -733,6 +743,7 @@ def identify(
             "size_bytes": input_path.stat().st_size if input_path.is_file() else 0,
             "source": first.source,
             "source_sha256": first.source_sha256,
+            "started": _started(logs),
             "runs": [{"run": i, "n_samples": log.n, "t_start_s": float(log.t[0]) if log.n else None,
                       "t_end_s": float(log.t[-1]) if log.n else None, "format": log.format,
                       "robot": log.robot} for i, log in enumerate(logs)],

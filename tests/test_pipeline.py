@@ -271,3 +271,22 @@ def test_source_date_epoch_makes_outputs_reproducible(robot, repo_dir, tmp_path,
     with pytest.raises(PipelineError, match="SOURCE_DATE_EPOCH: expected whole seconds"):
         run_fit(log, tmp_path / "c", robot=robot)
     assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.parametrize("name", ["thesis_cylinder.txt", "thesis_plane.mat", "plane_touch.plog"])
+def test_report_says_when_the_log_was_recorded(name, robot, repo_dir):
+    # the simulator stamps its logs "started 2000-10-03T10:15:00" (surfid.sim.simulate.STARTED)
+    # in each format's own header field; report.json's input.started carries it
+    from surfid.sim.simulate import STARTED
+
+    rep = identify(repo_dir / "sample_logs" / name, robot=robot, kinds=["plane"])
+    assert rep.report["input"]["started"] == STARTED
+
+
+def test_report_started_is_null_without_a_header_date(robot, tmp_path):
+    path = tmp_path / "plane.txt"
+    write_synthetic(path, robot, "plane", duration=8.0)
+    text = "".join(ln for ln in path.read_text().splitlines(keepends=True)
+                   if not ln.lstrip("% ").startswith(("started", "start", "date")))
+    path.write_text(text)
+    assert identify(path, robot=robot, kinds=["plane"]).report["input"]["started"] is None

@@ -329,8 +329,9 @@ def _run_steps(task: SessionTask, tmp: Path) -> dict[str, Any]:
         time_repair=ing.time_repair,  # type: ignore[arg-type]
         split_runs=ing.split_runs,
     )
-    if "ingest" in pipe.steps or "payload" in pipe.steps:
+    if {"ingest", "payload", "fit"} & set(pipe.steps):  # read once, for every step
         logs = read_log(path, robot, format=fmt, options=options)
+    if "ingest" in pipe.steps:
         record["steps"]["ingest"] = {
             "runs": len(logs),
             "samples": [int(log.n) for log in logs],

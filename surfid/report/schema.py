@@ -37,7 +37,7 @@ __all__ = [
     "validate_report",
 ]
 
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
 """Version of the ``report.json`` layout."""
 
 
@@ -218,6 +218,7 @@ REPORT_SCHEMA: dict[str, Any] = {
                 "sha256": {"type": "string", "pattern": "^([0-9a-f]{64})?$"},
                 "format": _STR,
                 "size_bytes": _INT0,
+                "started": {"type": ["string", "null"]},
                 "runs": {"type": "array", "items": {"type": "object"}},
             },
         },

@@ -310,3 +310,25 @@ def test_ingest_defect_handling_reaches_the_fit(steps, repo_dir, tmp_path):
             assert [w["line"] for w in report["warnings"] if w["kind"] == "skip"] == [bad + 1]
         else:
             assert f"multi_bad.txt:{bad + 1}:" in result.error
+
+
+def test_fit_only_sessions_take_their_time_from_the_log_header(repo_dir, tmp_path):
+    # a fit-only pipeline reads the log once too, so the session's time comes from
+    # the header (the drift plot of index.html), not from the file's mtime
+    from surfid.batch.session import run_session
+    from surfid.sim.simulate import STARTED
+
+    archive = tmp_path / "archive"
+    archive.mkdir()
+    shutil.copy(repo_dir / "sample_logs" / "thesis_plane.mat", archive / "plane.mat")
+    text = (repo_dir / "pipelines" / "fit_only.toml").read_text().replace(
+        "seed = 0\n", "seed = 0\nwrite_mesh = false\nwrite_mcap = false\nwrite_html = false\n")
+    pipe = tmp_path / "fit_only.toml"
+    pipe.write_text(text)
+    [task] = discover_sessions([archive], load_pipeline(pipe), tmp_path / "out")
+    result = run_session(task)
+    assert result.status == "done", result.error
+    manifest = json.loads((tmp_path / "out" / "sessions" / task.session_id
+                           / "manifest.json").read_text())
+    assert json.dumps(manifest).count(STARTED) >= 1
+    assert '"time_source": "header"' in json.dumps(manifest)
