@@ -188,10 +188,16 @@ FIT_PARAMS = {"plane": 3, "sphere": 4, "cylinder": 5}
 """Parameter count of each kind (as ``Primitive.n_params``)."""
 
 
-CURVATURE_SIGMA = 3.0
+CURVATURE_SIGMA = 5.0
 """A cylinder or sphere is kept over a plane only if its curvature 1/R differs from
-zero by more than this many standard errors, i.e. R > 3 stderr(R) (with the
-stderr corrected for correlated residuals)."""
+zero by more than this many standard errors, i.e. R > 5 stderr(R) (with the
+stderr corrected for correlated residuals and the sensor offset). Five, not
+three: what the uncertainty model leaves out (controller lag, filter edges, the
+offset's interpolation between knots) bows a probed board by a few tenths of a
+millimetre, and at 3 standard errors a 100 mm raster on a flat board came out
+as a cylinder of radius 4.7 m (3.3 standard errors). Real curvature is far
+above it: the drum's 400 mm radius is known to about 1 mm, the post's 150 mm to
+about 4 mm."""
 
 
 def reselect_models(fits, points, normals, weights, point_time, point_run, kinds, opts: Thresholds,

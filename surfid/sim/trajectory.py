@@ -599,8 +599,9 @@ def default_trajectory(robot: RobotModel, scene_name: str, *, kind: str | None =
         circle with a lift-off every 10 s (``"touch-and-go"``). ``"sphere"``:
         three vertical raster lines 150 mm apart (a circle would see a nearly
         planar ring, which fixes the radius only through the normals).
-        ``"multi"``: a line across the V-groove, one across the post and one
-        down it. Other scenes: ``"touch-and-go"``.
+        ``"multi"``: a line across the V-groove, then on the post one across
+        near its top, one down its crest and one back across near its
+        bottom. Other scenes: ``"touch-and-go"``.
     kind : {"circle", "touch-and-go", "raster", "hold"}, optional
         ``circle``: the thesis circle as in section 6.2 (starting at once,
         the PI searching; no lift-off). ``touch-and-go``: the same circle,
@@ -632,11 +633,13 @@ def default_trajectory(robot: RobotModel, scene_name: str, *, kind: str | None =
     if scene_name == "multi":
         # up across the groove's two faces (and the concave edge) at x = 100 mm,
         # then across the post near its top (x = 300 to 380 mm, up to its crest at
-        # 375 mm) and down along it at the crest
+        # 375 mm), down along it at the crest and back across it near its bottom:
+        # two arcs at different heights and a line along the axis
         return raster_trajectory(
             robot, start_offset=(0.0, 0.0, -0.04), line_direction=(0.0, 0.0, 1.0),
-            step_direction=(1.0, 0.0, 0.0), lines=np.array([0.10, 0.30, 0.30]),
-            line_directions=[(0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0)],
+            step_direction=(1.0, 0.0, 0.0), lines=np.array([0.10, 0.30, 0.30, 0.30]),
+            line_directions=[(0.0, 0.0, 1.0), (1.0, 0.0, 0.0), (0.0, 0.0, -1.0),
+                             (-1.0, 0.0, 0.0)],
             line_length=0.08, speed=0.008 * speed, lift=0.03, settle=1.0,
             transfer_speed=0.05 * speed)
     if scene_name == "sphere":
