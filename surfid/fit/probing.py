@@ -150,12 +150,18 @@ def time_ordered_tau(fit, x, n, t, r) -> float:
                      autocorrelation_time(dn @ fr[:3, 1])))
 
 
-def robust_cost(model, x, n, w, sd: float, sn: float, td: float, ta: float,
-                 claim=None) -> float:
-    """Truncated chi-square of :func:`surfid.fit.robust_bic` (without the penalty).
+def threshold_cost(sd: float, sn: float, td: float, ta: float) -> float:
+    """Chi-square of a point exactly at both inlier thresholds (the cap of :func:`robust_cost`)."""
+    return (td / sd) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sn**2
 
-    Points outside either threshold, or not in ``claim``, cost as much as a
-    point at the thresholds.
+
+def robust_cost(model, x, n, w, sd: float, sn: float, td: float, ta: float,
+                claim=None) -> float:
+    """Hard-truncated chi-square of points and normals (no parameter penalty).
+
+    The counterpart of :func:`surfid.fit.robust_bic`'s softly capped cost, with
+    a hard cut so that a point can be claimed by one part of a split: points
+    outside either threshold, or not in ``claim``, cost :func:`threshold_cost`.
     """
     from surfid.fit.local import residuals
 
@@ -164,8 +170,7 @@ def robust_cost(model, x, n, w, sd: float, sn: float, td: float, ta: float,
     if claim is not None:
         inl &= claim
     chi = d * d / sd**2 + (2.0 - 2.0 * cos) / sn**2
-    cap = (td / sd) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sn**2
-    return float(np.sum(w * np.where(inl, chi, cap)))
+    return float(np.sum(w * np.where(inl, chi, threshold_cost(sd, sn, td, ta))))
 
 
 LINE_WIDTH = 5e-3
@@ -269,8 +274,7 @@ def reselect_models(fits, points, normals, weights, point_time, point_run, kinds
                     owner[np.asarray(part.inliers, bool) & (owner < 0)] = k
                 chi2 = sum(robust_cost(part.model, x, n, w * (owner == k), sd, sn, td, ta,
                                         claim=owner == k) for k, part in enumerate(group))
-                cap = (td / sd) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sn**2
-                chi2 += float(np.sum(w[owner < 0])) * cap
+                chi2 += float(np.sum(w[owner < 0])) * threshold_cost(sd, sn, td, ta)
             k_params = sum(c.model.n_params for c in group)
             scores.append(chi2 / tau + k_params * math.log(max(sw / tau, 1.0)))
         order = np.argsort(scores)
@@ -457,5 +461,6 @@ __all__ = [
     "offset_radius_stderr",
     "reselect_models",
     "robust_cost",
+    "threshold_cost",
     "time_ordered_tau",
 ]
