@@ -17,7 +17,7 @@ import zlib
 from collections import deque
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -359,7 +359,9 @@ def write_mcap(
     which every zstd / lz4 decoder verifies, and its MCAP ``uncompressed_crc``
     is 0 ("not computed", which MCAP readers skip), unless ``chunk_crc`` is
     True; an uncompressed chunk always gets the CRC-32 of its records. The
-    data-end record holds the CRC-32 of the whole data section.
+    data-end record holds the CRC-32 of the whole data section. The metadata
+    records come right after the channels, before the first chunk, so that a
+    file cut short still has them (:func:`salvage_mcap`).
     """
     import lz4.frame
     import zstandard
@@ -396,6 +398,14 @@ def write_mcap(
     out.write(MAGIC)
     out.write(_record(1, _str("ros2") + _str(library)))
     for rec in schema_recs + channel_recs:
+        out.write(rec)
+    # the metadata before the first chunk: a file cut short keeps it (salvage_mcap)
+    meta_indexes = []
+    for name, vals in meta_records:
+        rec = _record(12, _str(name) + _map_str(vals))
+        meta_indexes.append(
+            _record(13, struct.pack("<QQ", out.pos, len(rec)) + _str(name))
+        )
         out.write(rec)
 
     fr = _Frame(topics)
@@ -578,13 +588,6 @@ def write_mcap(
         while pending:
             pending.popleft().result()
 
-    meta_indexes = []
-    for name, vals in meta_records:
-        rec = _record(12, _str(name) + _map_str(vals))
-        meta_indexes.append(
-            _record(13, struct.pack("<QQ", out.pos, len(rec)) + _str(name))
-        )
-        out.write(rec)
     out.write(_record(15, struct.pack("<I", out.crc)))
 
     total = sum(counts)
@@ -853,48 +856,350 @@ class ChunkReader:
         info: dict[str, Any] = {}
         for _, channel, _, msg in reader.iter_decoded_messages(topics=topics):
             topic = channel.topic
-            r = rows[topic]
-            r.setdefault("sec", []).append(msg.header.stamp.sec)
-            r.setdefault("nsec", []).append(msg.header.stamp.nanosec)
-            if want[topic] == JOINT_STATE:
-                names = tuple(msg.name)
-                if topic not in info:
-                    info[topic] = names
-                perm = [names.index(j) for j in info[topic]]
-                for fname in ("position", "velocity", "effort"):
-                    v = list(getattr(msg, fname))
-                    r.setdefault(fname, []).append([v[i] for i in perm] if v else [])
-            else:
-                info.setdefault(topic, msg.header.frame_id)
-                w = msg.wrench
-                r.setdefault("wrench", []).append(
-                    [
-                        w.force.x,
-                        w.force.y,
-                        w.force.z,
-                        w.torque.x,
-                        w.torque.y,
-                        w.torque.z,
-                    ]
-                )
-        out = {}
-        for topic in topics:
-            r = rows[topic]
-            arrays: dict[str, Any] = {
-                "sec": np.array(r.get("sec", []), dtype=np.int64),
-                "nsec": np.array(r.get("nsec", []), dtype=np.int64),
-            }
-            for fname, vals in r.items():
-                if fname in ("sec", "nsec"):
-                    continue
-                if not vals or all(len(v) == 0 for v in vals):
-                    continue
-                if any(len(v) != len(vals[0]) for v in vals):
-                    raise self.fail(f"{topic}: {fname} lengths differ between messages")
-                arrays[fname] = np.array(vals, dtype=np.float64)
-            arrays["_layout"] = info.get(
-                topic, () if want[topic] == JOINT_STATE else ""
-            )
-            out[topic] = arrays
-        return out
+            self._append_decoded(rows[topic], msg, want[topic], topic, info)
+        return {topic: self._decoded_arrays(rows[topic], want[topic], topic, info)
+                for topic in topics}
 
+    @staticmethod
+    def _append_decoded(r: dict[str, list], msg, kind: str, topic: str, info) -> None:
+        """Append one decoded message's stamp and values to the rows ``r``."""
+        r.setdefault("sec", []).append(msg.header.stamp.sec)
+        r.setdefault("nsec", []).append(msg.header.stamp.nanosec)
+        if kind == JOINT_STATE:
+            names = tuple(msg.name)
+            if topic not in info:
+                info[topic] = names
+            perm = [names.index(j) for j in info[topic]]
+            for fname in ("position", "velocity", "effort"):
+                v = list(getattr(msg, fname))
+                r.setdefault(fname, []).append([v[i] for i in perm] if v else [])
+        else:
+            info.setdefault(topic, msg.header.frame_id)
+            w = msg.wrench
+            r.setdefault("wrench", []).append(
+                [w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]
+            )
+
+    def _decoded_arrays(self, r: dict[str, list], kind: str, topic: str, info):
+        """The rows of :meth:`_append_decoded` as the arrays of the fast path."""
+        arrays: dict[str, Any] = {
+            "sec": np.array(r.get("sec", []), dtype=np.int64),
+            "nsec": np.array(r.get("nsec", []), dtype=np.int64),
+        }
+        for fname, vals in r.items():
+            if fname in ("sec", "nsec"):
+                continue
+            if not vals or all(len(v) == 0 for v in vals):
+                continue
+            if any(len(v) != len(vals[0]) for v in vals):
+                raise self.fail(f"{topic}: {fname} lengths differ between messages")
+            arrays[fname] = np.array(vals, dtype=np.float64)
+        arrays["_layout"] = info.get(topic, () if kind == JOINT_STATE else "")
+        return arrays
+
+
+
+# ---------------------------------------------------------------------------
+# Salvaging files cut short (no summary, no footer, a chunk cut in the middle)
+
+_FOOTER_LEN = 37  # footer record (1 + 8 + 20) and the closing magic (8)
+_OPCODES = {1: "header", 2: "footer", 3: "schema", 4: "channel", 5: "message", 6: "chunk",
+            7: "message index", 8: "chunk index", 9: "attachment", 10: "attachment index",
+            11: "statistics", 12: "metadata", 13: "metadata index", 14: "summary offset",
+            15: "data end"}
+
+
+def is_complete(f, size: int) -> bool:
+    """True if the MCAP file ``f`` ends with a footer record and the closing magic."""
+    if size < 8 + _FOOTER_LEN:
+        return False
+    f.seek(size - _FOOTER_LEN)
+    tail = f.read(_FOOTER_LEN)
+    return tail[:9] == b"\x02\x14" + bytes(7) and tail[-8:] == MAGIC
+
+
+@dataclass
+class Salvage:
+    """What :func:`salvage_mcap` found in a file cut short.
+
+    Attributes
+    ----------
+    size : int
+        File size [bytes].
+    readable : int
+        Byte offset where the file stops being readable: the start of the
+        first record that is cut short or damaged (``size`` if the records
+        end cleanly).
+    stop : str
+        What was found at ``readable``, for people.
+    header : tuple of (str, str) or None
+        ``(profile, library)``.
+    schemas : dict
+        id -> ``(name, encoding, data)``.
+    channels : dict
+        id -> ``(topic, schema id, message encoding, metadata)``.
+    metadata : dict
+        name -> key/value map of every complete metadata record.
+    messages : int
+        Complete message records recovered.
+    cut_messages : int
+        ... of them from the chunk cut short (not verified by a checksum).
+    data_end : bool
+        The data section is complete (the file is cut in its summary).
+    first_time, last_time : int or None
+        Smallest and largest log time of the recovered messages [ns].
+    """
+
+    size: int
+    readable: int = 8
+    stop: str = ""
+    header: tuple[str, str] | None = None
+    schemas: dict[int, tuple[str, str, bytes]] = field(default_factory=dict)
+    channels: dict[int, tuple[str, int, str, dict[str, str]]] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: int = 0
+    cut_messages: int = 0
+    data_end: bool = False
+    first_time: int | None = None
+    last_time: int | None = None
+
+    def describe(self) -> str:
+        """One phrase: where the file stops being readable and what was lost."""
+        lost = self.size - self.readable
+        text = (f"readable up to byte {self.readable} of {self.size} ({self.stop}"
+                f"{f'; {lost} bytes after it unreadable' if lost else ''})")
+        if self.cut_messages:
+            text += (f"; {self.cut_messages} complete messages recovered from the chunk cut "
+                     "short there (not verified by a checksum)")
+        return text
+
+
+def _u32(b, o: int) -> int:
+    return struct.unpack_from("<I", b, o)[0]
+
+
+def _string(b, o: int) -> tuple[str, int]:
+    n = _u32(b, o)
+    if o + 4 + n > len(b):
+        raise ValueError("string beyond the record")
+    return bytes(b[o + 4 : o + 4 + n]).decode(), o + 4 + n
+
+
+def _string_map(b, o: int) -> tuple[dict[str, str], int]:
+    n = _u32(b, o)
+    end = o + 4 + n
+    if end > len(b):
+        raise ValueError("map beyond the record")
+    o += 4
+    out = {}
+    while o < end:
+        k, o = _string(b, o)
+        v, o = _string(b, o)
+        out[k] = v
+    return out, end
+
+
+def _parse_definition(op: int, body, sal: Salvage) -> None:
+    """Record a schema (op 3), channel (op 4) or metadata (op 12) record."""
+    if op == 3:
+        (sid,) = struct.unpack_from("<H", body, 0)
+        name, o = _string(body, 2)
+        enc, o = _string(body, o)
+        n = _u32(body, o)
+        sal.schemas[sid] = (name, enc, bytes(body[o + 4 : o + 4 + n]))
+    elif op == 4:
+        cid, sid = struct.unpack_from("<HH", body, 0)
+        topic, o = _string(body, 4)
+        enc, o = _string(body, o)
+        meta, _ = _string_map(body, o)
+        sal.channels[cid] = (topic, sid, enc, meta)
+    elif op == 12:
+        name, o = _string(body, 0)
+        sal.metadata[name] = _string_map(body, o)[0]
+
+
+def _scan_stream(raw, sal: Salvage) -> tuple[dict[int, list[int]], int]:
+    """Message record offsets per channel in a record stream, and its complete length.
+
+    Schema and channel records met on the way (foreign writers put them in
+    chunks) are recorded in ``sal``.
+    """
+    offsets: dict[int, list[int]] = {}
+    pos, n = 0, len(raw)
+    while pos + 9 <= n:
+        op = raw[pos]
+        (length,) = struct.unpack_from("<Q", raw, pos + 1)
+        if length > n - pos - 9:
+            break
+        if op == 5 and length >= 22:
+            (cid,) = struct.unpack_from("<H", raw, pos + 9)
+            (lt,) = struct.unpack_from("<Q", raw, pos + 15)
+            offsets.setdefault(cid, []).append(pos)
+            sal.first_time = lt if sal.first_time is None else min(sal.first_time, lt)
+            sal.last_time = lt if sal.last_time is None else max(sal.last_time, lt)
+        elif op in (3, 4):
+            try:
+                _parse_definition(op, memoryview(raw)[pos + 9 : pos + 9 + length], sal)
+            except (ValueError, struct.error, UnicodeDecodeError):
+                break  # a damaged definition: the records after it are not trusted
+        pos += 9 + length
+    return offsets, pos
+
+
+def _decompress_prefix(comp: str, packed: bytes) -> bytes:
+    """As many records of a chunk cut short as its compression frame gives."""
+    import lz4.frame
+    import zstandard
+
+    try:
+        if comp == "zstd":
+            return zstandard.ZstdDecompressor().decompressobj().decompress(packed)
+        if comp == "lz4":
+            return lz4.frame.LZ4FrameDecompressor().decompress(packed)
+    except (zstandard.ZstdError, RuntimeError):
+        return b""
+    return packed if comp == "" else b""
+
+
+def salvage_mcap(f, size: int, on_stream=None, *, decode: bool = True) -> Salvage:
+    """Read an MCAP file front to back, up to where it stops being readable.
+
+    What ``mcap recover`` does: records are read in file order without the
+    summary; complete chunks are decompressed (and checked, as in
+    :meth:`ChunkReader._load_chunk`); of a chunk cut short, the records its
+    compression frame yields are kept, up to the last complete one.
+
+    Parameters
+    ----------
+    f : binary file
+        Open for reading; ``size`` is its length [bytes].
+    on_stream : callable, optional
+        ``on_stream(raw, offsets, sal)`` for every record stream holding
+        messages, in file order (a decompressed chunk, or the top-level
+        message records of an unchunked file): ``raw`` is the bytes of the
+        complete records and ``offsets`` maps a channel id to the byte
+        offsets of its message records in ``raw``.
+    decode : bool
+        False: only find the readable extent (chunks are not decompressed,
+        the chunk cut short is not salvaged).
+
+    Returns
+    -------
+    Salvage
+    """
+    sal = Salvage(size=size)
+    f.seek(0)
+    if f.read(8) != MAGIC:
+        sal.readable, sal.stop = 0, "no MCAP magic"
+        return sal
+    pos = 8
+    loose = bytearray()  # top-level message records (unchunked files)
+
+    def flush_loose() -> None:
+        if loose and decode:
+            offsets, _ = _scan_stream(loose, sal)
+            sal.messages += sum(len(v) for v in offsets.values())
+            if on_stream is not None:
+                on_stream(bytes(loose), offsets, sal)
+        loose.clear()
+
+    while True:
+        if pos == size:
+            sal.readable, sal.stop = pos, "the records end there, without summary or footer"
+            break
+        if pos + 9 > size:
+            sal.readable, sal.stop = pos, "a record header cut short"
+            break
+        f.seek(pos)
+        head = f.read(9)
+        op = head[0]
+        (length,) = struct.unpack_from("<Q", head, 1)
+        if op == 0 or op == 2:
+            sal.readable = pos
+            sal.stop = "a footer" if op == 2 else "an invalid record (opcode 0)"
+            break
+        if length > size - pos - 9:
+            sal.readable = pos
+            name = _OPCODES.get(op, f"opcode {op:#04x}")
+            sal.stop = f"a {name} record of {length} bytes cut short"
+            if op == 6 and decode:
+                flush_loose()
+                _salvage_cut_chunk(f, pos, size, sal, on_stream)
+            break
+        if op == 6:
+            flush_loose()
+            if decode:
+                raw = _chunk_records(f.read(length))
+                if raw is None:
+                    sal.readable, sal.stop = pos, "a damaged chunk"
+                    break
+                offsets, _ = _scan_stream(raw, sal)
+                sal.messages += sum(len(v) for v in offsets.values())
+                if on_stream is not None:
+                    on_stream(raw, offsets, sal)
+        elif op == 5:
+            f.seek(pos)
+            loose += f.read(9 + length)
+        elif op in (1, 3, 4, 12):
+            try:
+                if op == 1:
+                    body = f.read(length)
+                    profile, o = _string(body, 0)
+                    sal.header = (profile, _string(body, o)[0])
+                else:
+                    _parse_definition(op, f.read(length), sal)
+            except (ValueError, struct.error, UnicodeDecodeError):
+                sal.readable, sal.stop = pos, f"a damaged {_OPCODES[op]} record"
+                break
+        elif op == 15:
+            sal.data_end = True
+        pos += 9 + length
+    flush_loose()
+    return sal
+
+
+def _chunk_records(body: bytes) -> bytes | None:
+    """The records of a complete chunk record's body, or None if it is damaged."""
+    import lz4.frame
+    import zstandard
+
+    try:
+        usize, crc = struct.unpack_from("<QI", body, 16)
+        comp, o = _string(body, 28)
+        (clen,) = struct.unpack_from("<Q", body, o)
+    except (ValueError, struct.error, UnicodeDecodeError):
+        return None
+    packed = body[o + 8 : o + 8 + clen]
+    if len(packed) != clen or usize > 2**34 or (comp and usize > 4096 * clen + 2**20):
+        return None  # inconsistent sizes (as ChunkReader._load_chunk checks)
+    try:
+        if comp == "zstd":
+            raw = zstandard.ZstdDecompressor().decompress(packed, max_output_size=usize)
+        elif comp == "lz4":
+            raw = lz4.frame.decompress(packed)
+        elif comp == "":
+            raw = packed
+        else:
+            return None
+    except (zstandard.ZstdError, RuntimeError):
+        return None
+    if len(raw) != usize or (crc and zlib.crc32(raw) != crc):
+        return None
+    return raw
+
+
+def _salvage_cut_chunk(f, pos: int, size: int, sal: Salvage, on_stream) -> None:
+    """The complete records at the start of the chunk record at ``pos``, cut by EOF."""
+    f.seek(pos + 9)
+    body = f.read(size - pos - 9)
+    try:
+        comp, o = _string(body, 28)
+    except (ValueError, struct.error, UnicodeDecodeError):
+        return
+    raw = _decompress_prefix(comp, body[o + 8 :])
+    offsets, _ = _scan_stream(raw, sal)
+    count = sum(len(v) for v in offsets.values())
+    sal.messages += count
+    sal.cut_messages = count
+    if count and on_stream is not None:
+        on_stream(raw, offsets, sal)

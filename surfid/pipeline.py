@@ -32,7 +32,6 @@ import hashlib
 import math
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -42,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from surfid.errors import FitError, PipelineError
+from surfid.errors import FitError, PipelineError, SurfidError, name_input
 from surfid.fit.probing import autocorrelation_time
 from surfid.geometry import KINDS
 from surfid.session import Note, ProbeLog
@@ -84,6 +83,11 @@ class FitOptions:
         Estimate and remove the sensor-bias drift in free air.
     estimator : {"auto", "tool", "force"}
         Normal estimator (:func:`surfid.contact.contact_geometry`).
+    remove_friction : bool
+        Remove the force component along the sliding direction before taking
+        the force direction as the normal (switch off only to see the effect
+        of friction left in the normals: the fit's consistency test of
+        normals against points, ``docs/fitting.md``, then reports it).
     distance_threshold : float
         Inlier limit on the orthogonal distance [m].
     angle_threshold : float
@@ -97,6 +101,20 @@ class FitOptions:
         report says so).
     enter_force, exit_force : float or None
         Contact hysteresis thresholds [N]; None: the segmentation defaults.
+    flatness_tolerance : float or None
+        Systematic floor of the model selection [m]: a cylinder or sphere is
+        identified only when its sagitta over the probed chord clearly exceeds
+        it. Stated without ``flatness_relative`` it is the floor whatever the
+        chord; with it, ``min(flatness_tolerance, flatness_relative *
+        chord)``. None: the robot description's ``accuracy`` (see
+        :meth:`with_floor_from`).
+    flatness_relative : float or None
+        Relative floor (fraction of the chord); None: the robot description's
+        ``accuracy.flatness_relative`` when ``flatness_tolerance`` is None
+        too, else none.
+    max_radius : float or None
+        Largest radius [m] identified as a cylinder or sphere; None: the
+        robot description's ``accuracy.max_radius_mm`` (default: no limit).
     write_mesh, write_html, write_mcap, write_cell : bool
         Which optional outputs to write.
     """
@@ -104,6 +122,7 @@ class FitOptions:
     cutoff_hz: float | None = None
     remove_bias: bool = True
     estimator: str = "auto"
+    remove_friction: bool = True
     distance_threshold: float = 4e-3
     angle_threshold: float = math.radians(25.0)
     min_inliers: int = 50
@@ -111,6 +130,9 @@ class FitOptions:
     max_points: int = 20000
     enter_force: float | None = None
     exit_force: float | None = None
+    flatness_tolerance: float | None = None
+    flatness_relative: float | None = None
+    max_radius: float | None = None
     write_mesh: bool = True
     write_html: bool = True
     write_mcap: bool = True
@@ -122,6 +144,7 @@ class FitOptions:
             "cutoff_hz": self.cutoff_hz,
             "remove_bias": self.remove_bias,
             "estimator": self.estimator,
+            "remove_friction": self.remove_friction,
             "distance_threshold_m": self.distance_threshold,
             "angle_threshold_rad": self.angle_threshold,
             "min_inliers": self.min_inliers,
@@ -129,7 +152,42 @@ class FitOptions:
             "max_points": self.max_points,
             "enter_force_N": self.enter_force,
             "exit_force_N": self.exit_force,
+            "flatness_tolerance_m": self.flatness_tolerance,
+            "flatness_relative": self.flatness_relative,
+            "max_radius_m": (self.max_radius if self.max_radius is None
+                             or math.isfinite(self.max_radius) else None),
         }
+
+    def with_floor_from(self, robot) -> FitOptions:
+        """These options with the systematic floor's unset values taken from the
+        robot description's ``accuracy`` table.
+
+        With neither ``flatness_tolerance`` nor ``flatness_relative`` set, both
+        come from ``accuracy`` (floor ``min(flatness_mm, flatness_relative *
+        chord)``: a kinematic bow grows with the extent and is capped by the
+        absolute accuracy). A ``flatness_tolerance`` set by the caller is the
+        floor in absolute terms: the robot's relative term is not added to it
+        (only a ``flatness_relative`` also set by the caller is). A
+        ``flatness_relative`` set alone is combined with the robot's
+        ``flatness_mm``.
+        """
+        import dataclasses
+
+        acc = robot.accuracy
+        explicit_tol = self.flatness_tolerance is not None
+        if self.flatness_relative is not None:
+            rel = float(self.flatness_relative)
+        elif explicit_tol:
+            rel = None  # the caller's tolerance is the floor
+        else:
+            rel = acc.flatness_relative
+        return dataclasses.replace(
+            self,
+            flatness_tolerance=(float(self.flatness_tolerance) if explicit_tol
+                                else acc.flatness),
+            flatness_relative=rel,
+            max_radius=acc.max_radius if self.max_radius is None else float(self.max_radius),
+        )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -189,13 +247,9 @@ class _Collector:
 
 
 def _sha256(path: Path) -> str:
-    if not path.is_file():
-        return ""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    from surfid._files import file_sha256
+
+    return file_sha256(path) if path.is_file() else ""
 
 
 def _read(input_path: Path, robot, fmt: str | None, col: _Collector,
@@ -248,6 +302,9 @@ def analyse_logs(
     ------
     FitError
         If no run has any usable contact sample.
+    SensorFaultError
+        A run has a stuck or clipped sensor channel, or a joint that does
+        not move while its reference does (:func:`surfid.io.faults.check_faults`).
     """
     from surfid.calibration import remove_bias_drift
     from surfid.calibration.bias import offset_terms
@@ -256,6 +313,8 @@ def analyse_logs(
     from surfid.errors import CalibrationError
     from surfid.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
     from surfid.fit import extract_surfaces
+    from surfid.io.faults import check_faults
+    from surfid.fit.consistency import correlated_order
     from surfid.fit.probing import (
         LINE_WIDTH,
         add_offset_covariance,
@@ -264,15 +323,17 @@ def analyse_logs(
         merge_patches,
         reselect_models,
     )
+    from surfid.fit.select import with_flatness
     from surfid.report import FitData
     from surfid.wrench import compensate_gravity
 
-    opts = options or FitOptions()
+    opts = (options or FitOptions()).with_floor_from(robot)
     col = collector or _Collector()
     unknown = [k for k in kinds if k not in KINDS]
     if unknown or not kinds:
         raise PipelineError(f"kinds: expected a non-empty subset of {', '.join(KINDS)}, "
                             f"got {', '.join(kinds) or 'nothing'}")
+    check_faults(logs, robot, action="fit")  # a stuck, clipped or frozen channel
     cutoff = DEFAULT_CUTOFF_HZ if opts.cutoff_hz is None else float(opts.cutoff_hz)
     seg_kw = {}
     if opts.enter_force is not None:
@@ -299,7 +360,8 @@ def analyse_logs(
             continue
         n_invalid = int(np.count_nonzero(~log.valid))
         if n_invalid:
-            col.add("invalid", "read", f"{n_invalid} invalid samples (NaN/Inf) left out",
+            col.add("invalid", "read", f"{n_invalid} invalid samples (NaN/Inf, beyond the "
+                    "sensor range or far outside the joint limits) left out",
                     count=n_invalid, run=run)
         t0 = time.perf_counter()
         valid = np.asarray(log.valid, bool)
@@ -337,7 +399,8 @@ def analyse_logs(
             _check_bias_extrapolation(robot, bias, seg, col, run)
         t3 = time.perf_counter()
         geo = contact_geometry(robot, log.t, np.where(valid[:, None], log.q, np.nan), filtered,
-                               mask=seg.used, estimator=opts.estimator)
+                               mask=seg.used, estimator=opts.estimator,
+                               remove_friction=opts.remove_friction)
         t4 = time.perf_counter()
         t_wrench += t1 - t0
         t_filter += t2 - t1
@@ -394,6 +457,12 @@ def analyse_logs(
     point_use_force = np.concatenate(ufs) if ufs else np.zeros(0, bool)
     point_bias_sigma = np.concatenate(bsig) if bsig else np.zeros((0, 5))
     n_samples = int(sum(log.n for _, log, *_ in per_run))
+    n_valid = int(sum(np.count_nonzero(log.valid) for _, log, *_ in per_run))
+    if points.shape[0] == 0 and n_valid == 0:
+        raise FitError(
+            f"no valid sample among {n_samples} samples (each is flagged invalid: "
+            "NaN/Inf, beyond the sensor range or far outside the joint limits; see "
+            "surfid info): nothing to fit")
     if points.shape[0] == 0:
         fmax = max((float(np.nanmax(s.normal_force)) for *_, s, _ in per_run
                     if np.any(np.isfinite(s.normal_force))), default=math.nan)
@@ -414,19 +483,34 @@ def analyse_logs(
 
     step("fit")
     t5 = time.perf_counter()
-    fits = extract_surfaces(points, normals, distance_threshold=opts.distance_threshold,
-                            angle_threshold=opts.angle_threshold, kinds=list(kinds),
-                            min_inliers=opts.min_inliers, max_surfaces=opts.max_surfaces,
-                            rng=seed, weights=weights)
-    extras = (force_base, point_rot, point_use_force, point_bias_sigma, robot)
-    fits = reselect_models(list(fits), points, normals, weights, point_time, point_run, kinds, opts,
-                     seed, col, extras)
-    fits = merge_patches(fits, points, normals, weights, opts, col)
-    inflated = [inflate_for_correlation(f, points, normals, point_time, point_run) for f in fits]
+    stops: list = []
+    # contact points are a time series with correlated errors (in this order:
+    # run by run, in time): the normals' consistency test uses their effective
+    # sample size, as the covariance inflation below does
+    with correlated_order():
+        fits = extract_surfaces(points, normals, distance_threshold=opts.distance_threshold,
+                                angle_threshold=opts.angle_threshold, kinds=list(kinds),
+                                min_inliers=opts.min_inliers, max_surfaces=opts.max_surfaces,
+                                rng=seed, weights=weights,
+                                flatness_tolerance=opts.flatness_tolerance,
+                                flatness_relative=opts.flatness_relative,
+                                max_radius=opts.max_radius, notes=stops)
+        for note in stops:
+            col.add("warning" if note.reason == "refine_failed" else "info", "fit",
+                    note.message, count=note.n_unassigned)
+        extras = (force_base, point_rot, point_use_force, point_bias_sigma, robot)
+        fits = reselect_models(list(fits), points, normals, weights, point_time, point_run,
+                               kinds, opts, seed, col, extras)
+        fits = merge_patches(fits, points, normals, weights, opts, col)
+    inflated = [inflate_for_correlation(f, points, normals, point_time, point_run, weights)
+                for f in fits]
     fits = [f for f, _ in inflated]
     fits = [add_offset_covariance(f, points, normals, weights, force_base, point_rot,
                                  point_use_force, point_bias_sigma, robot, opts) for f in fits]
     inflation = tuple(tau for _, tau in inflated)
+    fits = [_recheck_normals(k, f, g, tau, points, normals, weights, opts, col)
+            for k, (f, (g, tau)) in enumerate(zip(fits, inflated, strict=True))]
+    fits = [with_flatness(f, points) for f in fits]  # over the final inliers
     col.timing["fit"] = time.perf_counter() - t5
     assigned = np.zeros(points.shape[0], bool)
     for f in fits:
@@ -449,6 +533,17 @@ def analyse_logs(
         if f.poorly_determined:
             col.add("warning", "fit", f"surface {k} ({f.kind}): the probed region fixes "
                     f"{', '.join(f.poorly_determined)} poorly (see stderr)")
+        check = getattr(f, "normals_check", None)
+        if check is not None and check.flagged:
+            # the move in units of the stated stderr (after the inflation for
+            # correlated residuals and the sensor offset) puts it in proportion
+            moved = max((abs(v) / f.stderr[name] for name, v in check.shift.items()
+                         if f.stderr.get(name, 0.0) > 0.0), default=0.0)
+            col.add("warning", "fit",
+                    f"surface {k} ({f.kind}): {check.describe()}; the largest move is "
+                    f"{moved:.2g} of the stated stderr (friction left in the force normals, a "
+                    "bending tool or a biased normal estimator; docs/fitting.md)",
+                    count=f.n_inliers)
 
     tcp_all = np.concatenate(tcp)
     data = FitData(
@@ -498,6 +593,53 @@ def analyse_logs(
     wrench = {"cutoff_hz": cutoff, "bias": bias_info,
               "payload_model": "robot description"}
     return data, contact, wrench
+
+
+def _recheck_normals(k: int, fit, inflated, tau: float, points, normals, weights,
+                     opts: FitOptions, col: _Collector):
+    """A fit whose normals failed the consistency test, tested again allowing for
+    the sensor offset's modelled uncertainty (``fit.covariance - inflated.covariance``).
+
+    The offset turns every force normal and moves the points together, which
+    opens a gap between the points-only and the normals-only solutions that is
+    no inconsistency (:func:`surfid.fit.consistency.recheck_with_systematic`).
+    If the normals agree within it, the uncorrected fit is restored (its
+    covariance inflated as the others' and the offset's added) and an info
+    note says so; otherwise the corrected fit stays.
+    """
+    import dataclasses
+
+    from surfid.fit import refine
+    from surfid.fit.consistency import recheck_with_systematic
+
+    check = getattr(fit, "normals_check", None)
+    if check is None or not check.flagged:
+        return fit
+    cov_sys = np.asarray(fit.covariance) - np.asarray(inflated.covariance)
+    if not np.all(np.isfinite(cov_sys)) or not np.any(cov_sys):
+        return fit
+    inl = np.flatnonzero(np.asarray(fit.inliers, bool))
+    x, n, w = points[inl], normals[inl], weights[inl]
+    try:
+        plain = refine(x, n, fit.model, distance_threshold=opts.distance_threshold,
+                       angle_threshold=opts.angle_threshold, weights=w, reclassify=False,
+                       check_normals=False)
+    except FitError:
+        return fit
+    again = recheck_with_systematic(plain.model, x, n, w, plain.sigma_d, plain.sigma_n,
+                                    cov_sys, tau=check.tau, alpha=check.alpha)
+    if again.flagged:
+        return fit
+    cov = np.asarray(plain.covariance) * tau + cov_sys
+    stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
+              for j, name in enumerate(plain.param_names)}
+    col.add("info", "fit", f"surface {k} ({fit.kind}): the normals disagree with the points "
+            f"at the noise level (χ² = {check.statistic:.1f} on {check.dof} dof) but agree "
+            f"within the sensor offset's modelled uncertainty (χ² = {again.statistic:.1f}, "
+            f"p = {again.p_value:.2g}): they are used at full weight", count=fit.n_inliers)
+    return dataclasses.replace(plain, inliers=np.asarray(fit.inliers, bool),
+                               n_inliers=fit.n_inliers, covariance=cov, stderr=stderr,
+                               normals_check=again)
 
 
 def _sensor_rotations(robot, q) -> np.ndarray:
@@ -598,49 +740,36 @@ def _robot_dict(robot) -> dict[str, Any]:
     return d
 
 
-def _prepare_outdir(outdir: Path, overwrite: bool) -> None:
-    if outdir.exists() and not outdir.is_dir():
-        raise PipelineError(f"{outdir}: exists and is not a folder")
+def _prepare_outdir(outdir: Path, overwrite: bool, inputs: Sequence[str | os.PathLike[str]]
+                    ) -> None:
+    """Refuse, before any work, an output folder that cannot or must not be written.
+
+    Nothing is created here: the missing parents are made only when the
+    outputs are written, and removed again if that fails.
+    """
+    from surfid._files import check_output_path, guard_outputs
+
+    check_output_path(outdir, folder=True)
+    guard_outputs([outdir], inputs, folder=True)
     if outdir.is_dir() and any(outdir.iterdir()) and not overwrite:
         raise PipelineError(f"{outdir}: exists and is not empty (use --overwrite to replace it)")
-    parent = outdir.parent if str(outdir.parent) else Path(".")
-    if not parent.exists():
-        try:
-            parent.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise PipelineError(f"{parent}: cannot create the folder: {err.strerror}") from err
 
 
-def _make_tmpdir(parent: Path, name: str) -> Path:
-    """A new hidden folder beside the output (created with the usual umask)."""
-    import secrets
+def _make_tmpdir(outdir: Path) -> Path:
+    """A new hidden folder beside the output (``surfid._files.make_temp_dir``)."""
+    from surfid._files import make_temp_dir
 
-    for _ in range(100):
-        tmp = parent / f".{name}.tmp-{secrets.token_hex(4)}"
-        try:
-            os.mkdir(tmp)
-            return tmp
-        except FileExistsError:
-            continue
-        except OSError as err:
-            raise PipelineError(f"{parent}: cannot create a temporary folder: {err.strerror}") from err
-    raise PipelineError(f"{parent}: cannot create a temporary folder")
+    return make_temp_dir(outdir)
 
 
 def _move_into_place(tmp: Path, outdir: Path) -> None:
     """Replace ``outdir`` by ``tmp`` (both in the same parent folder)."""
-    trash = None
-    if outdir.exists():
-        trash = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=outdir.parent))
-        os.rename(outdir, trash / outdir.name)
+    from surfid._files import output_error, replace_dir
+
     try:
-        os.rename(tmp, outdir)
-    except OSError:
-        if trash is not None:
-            os.rename(trash / outdir.name, outdir)
-        raise
-    if trash is not None:
-        shutil.rmtree(trash, ignore_errors=True)
+        replace_dir(tmp, outdir)
+    except OSError as err:
+        raise output_error(err, outdir, "cannot move the outputs into place") from err
 
 
 def identify(
@@ -666,7 +795,7 @@ def identify(
     from surfid import __version__
     from surfid.report.schema import SCHEMA_VERSION, json_safe, surface_entry
 
-    opts = options or FitOptions()
+    opts = (options or FitOptions()).with_floor_from(robot)
     input_path = Path(input_path)
     col = _Collector() if _collector is None else _collector
     started = time.perf_counter()
@@ -677,8 +806,10 @@ def identify(
 
     nominals = None
     if nominal is not None:
+        from surfid.io import check_input
         from surfid.workcell import load_nominal
 
+        check_input(nominal)  # a named pipe would block
         nominals = load_nominal(nominal, robot=robot)
 
     step("read")
@@ -691,8 +822,11 @@ def identify(
             raise PipelineError(f"{input_path}: no run given")
         fmt = format or logs[0].format
     col.timing["read"] = time.perf_counter() - t0
-    data, contact, wrench = analyse_logs(logs, robot, kinds=kinds, seed=seed, options=opts,
-                                         progress=progress, collector=col)
+    try:
+        data, contact, wrench = analyse_logs(logs, robot, kinds=kinds, seed=seed,
+                                             options=opts, progress=progress, collector=col)
+    except SurfidError as err:  # "no contact found ...": say in which input
+        raise name_input(err, input_path) from None
 
     # surfaces, nominal comparison
     from surfid.workcell import compare_to_nominal, match_nominal
@@ -828,11 +962,15 @@ def run_fit(
     """
     from surfid.report.schema import json_safe
 
-    opts = options or FitOptions()
-    outdir = Path(outdir)
+    from surfid._files import input_paths, make_parents, remove_created
+
+    opts = (options or FitOptions()).with_floor_from(robot)
+    given_outdir = Path(outdir)
+    outdir = Path(os.path.abspath(outdir))
     input_path = Path(input_path)
     started = time.perf_counter()
-    _prepare_outdir(outdir, overwrite)
+    _prepare_outdir(outdir, overwrite,
+                    input_paths(input_path, nominal, getattr(robot, "source", None)))
     col = _Collector()
     result = identify(input_path, robot=robot, kinds=kinds, nominal=nominal, seed=seed,
                       progress=progress, format=format, options=opts,
@@ -841,23 +979,32 @@ def run_fit(
     data = result.data
     if progress is not None:
         progress("outputs", STEPS.index("outputs"), len(STEPS))
-    parent = outdir.parent if str(outdir.parent) else Path(".")
-    tmp = _make_tmpdir(parent, outdir.name)
+    created = make_parents(outdir)  # undone below if anything fails
     try:
-        files = _write_outputs(tmp, report, data, opts, col, robot, input_path)
-        report["warnings"] = col.notes
-        report["outputs"] = sorted(p.name for p in files) + ["report.json"]
-        col.timing["total"] = time.perf_counter() - started
-        report["timing_s"] = _timings(col)
-        report = json_safe(report)
-        import json
+        tmp = _make_tmpdir(outdir)
+        try:
+            files = _write_outputs(tmp, report, data, opts, col, robot, input_path)
+            report["warnings"] = col.notes
+            report["outputs"] = sorted(p.name for p in files) + ["report.json"]
+            col.timing["total"] = time.perf_counter() - started
+            report["timing_s"] = _timings(col)
+            report = json_safe(report)
+            import json
 
-        (tmp / "report.json").write_text(json.dumps(report, indent=2, ensure_ascii=False) + "\n",
-                                         encoding="utf-8")
-        _move_into_place(tmp, outdir)
+            (tmp / "report.json").write_text(
+                json.dumps(report, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+            _move_into_place(tmp, outdir)
+        except BaseException as err:
+            shutil.rmtree(tmp, ignore_errors=True)
+            if isinstance(err, OSError):
+                from surfid._files import output_error
+
+                raise output_error(err, outdir) from err
+            raise
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        remove_created(created)
         raise
+    outdir = given_outdir
     written = tuple(sorted(outdir / name for name in report["outputs"]))
     return FitReport(report=report, outdir=outdir, files=written,
                      fits=data.fits, data=data)

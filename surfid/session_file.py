@@ -6,8 +6,9 @@ Foxglove, PlotJuggler and the ``rosbags`` library open as it is;
 :func:`read_session` reads it back, fast: the message layouts are fixed, so
 each topic is gathered from the decompressed chunks with one vectorised numpy
 operation per chunk instead of decoding message by message (with a per-message
-``mcap_ros2`` fallback when a layout differs). Topics, metadata records, the
-time origin and the validity encoding are documented in
+``mcap_ros2`` fallback when a layout differs). A file cut short is recovered
+up to its last complete sample, with a warning (``strict`` refuses it). Topics,
+metadata records, the time origin and the validity encoding are documented in
 ``docs/session-file.md``. The record-level MCAP writing and reading machinery
 is in the private :mod:`surfid._mcap`.
 
@@ -23,7 +24,6 @@ import io
 import json
 import math
 import os
-import secrets
 import struct
 import threading
 from collections.abc import Mapping
@@ -42,17 +42,23 @@ from surfid._mcap import (
     MAGIC,
     TF_MESSAGE,
     WRENCH_STAMPED,
+    _REC_HEAD,
     ChunkReader,
     Topic,
     _joint_state_layout,
     _tf_layout,
     _wrench_layout,
+    Salvage,
+    _Mismatch,
     header_library,
+    is_complete,
     pose7,
     quaternion_from_matrix,
+    salvage_mcap,
 )
 from surfid._mcap import write_mcap as _write_mcap
 from surfid.errors import LogFormatError
+from surfid.io.text import snippet
 from surfid.robot.kinematics import forward_kinematics, tcp2sensor
 from surfid.robot.model import RobotModel
 from surfid.session import Note, ProbeLog
@@ -207,6 +213,10 @@ class SessionMeta:
         ``/wrench_contact``), on the session's time base.
     fast_path : bool
         True if every topic was gathered by the vectorised path.
+    recovery : str
+        "" for a complete file; for a file cut short (no summary or footer),
+        the warning saying where it stops being readable and what was lost
+        (also in the log's notes).
     """
 
     path: str
@@ -222,6 +232,7 @@ class SessionMeta:
     topics: Mapping[str, int] = field(default_factory=dict)
     extra_topics: Mapping[str, WrenchSeries] = field(default_factory=dict)
     fast_path: bool = True
+    recovery: str = ""
 
 
 
@@ -352,27 +363,20 @@ def write_session(
     rows_main = np.searchsorted(union, stamps)
     topics = _topics(log, robot, rows_main, union, extras, extra_ns)
     meta_records = _metadata(log, robot, options, origin, rule, extras)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb", buffering=1 << 20) as f:
-            _write_mcap(
-                f,
-                topics,
-                union,
-                meta_records,
-                compression,
-                library=LIBRARY,
-                schemas=SCHEMAS,
-                chunk_bytes=CHUNK_BYTES,
-                zstd_level=ZSTD_LEVEL,
-            )
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    from surfid._files import atomic_writer
+
+    with atomic_writer(path, buffering=1 << 20) as f:
+        _write_mcap(
+            f,
+            topics,
+            union,
+            meta_records,
+            compression,
+            library=LIBRARY,
+            schemas=SCHEMAS,
+            chunk_bytes=CHUNK_BYTES,
+            zstd_level=ZSTD_LEVEL,
+        )
 
 
 def _check_extras(extra_topics) -> dict[str, WrenchSeries]:
@@ -590,7 +594,7 @@ def read(path: Path, robot: RobotModel, options: ReadOptions) -> list[ProbeLog]:
     stays that of the original lab log; a Note names the session file.
     Joint columns are matched to ``robot.joint_names`` by name.
     """
-    log, meta = read_session(path)
+    log, meta = read_session(path, strict=bool(getattr(options, "strict", False)))
     names = meta.joint_names
     if tuple(names) != tuple(robot.joint_names):
         if sorted(names) != sorted(robot.joint_names):
@@ -628,35 +632,54 @@ def read(path: Path, robot: RobotModel, options: ReadOptions) -> list[ProbeLog]:
                 ),
             )
         )
-    return [log.with_notes(*notes)]
+    # the values are checked as every reader checks them (a damaged or foreign
+    # session may hold NaN or absurd numbers in samples marked valid)
+    from surfid.io.base import ReadOptions
+    from surfid.io.runs import check_time, revalidate
+
+    log = check_time(log.with_notes(*notes), options or ReadOptions(), str(path))
+    return [revalidate(log, robot, str(path))]
 
 
-def read_session(path: str | os.PathLike[str]) -> tuple[ProbeLog, SessionMeta]:
+def read_session(
+    path: str | os.PathLike[str], *, strict: bool = False
+) -> tuple[ProbeLog, SessionMeta]:
     """Read a session file written by :func:`write_session`.
+
+    A file cut short (no summary or footer, e.g. a copy interrupted) is
+    recovered up to its last complete sample, with a warning note naming the
+    byte offset where it stops being readable and what was lost
+    (``docs/session-file.md``, "Files cut short"), unless ``strict``.
 
     Parameters
     ----------
     path : path-like
+    strict : bool
+        Refuse a file cut short instead of recovering it.
 
     Returns
     -------
     log : ProbeLog
         Equal to the log that was written (times within 1 ns); its provenance
-        is that of the original lab log.
+        is that of the original lab log. Of a file cut short: its first
+        samples, equal to those of the complete file.
     meta : SessionMeta
 
     Raises
     ------
     LogFormatError
-        The file is missing, not MCAP, not written by surfid, or damaged.
+        The file is missing, not MCAP, not written by surfid, or damaged; or
+        cut short and ``strict``, or cut before its first complete sample.
     """
-    return _read_session(Path(path), fast=True)
+    return _read_session(Path(path), fast=True, strict=strict)
 
 
-def _read_session(path: Path, *, fast: bool) -> tuple[ProbeLog, SessionMeta]:
+def _read_session(
+    path: Path, *, fast: bool, strict: bool = False
+) -> tuple[ProbeLog, SessionMeta]:
     try:
         with open(path, "rb") as f, contextlib.redirect_stderr(io.StringIO()):
-            return _SessionReader(f, path).read(fast=fast)
+            return _SessionReader(f, path).read(fast=fast, strict=strict)
     except LogFormatError:
         raise
     except IsADirectoryError as err:
@@ -692,11 +715,16 @@ class _SessionReader(ChunkReader):
             self.f.seek(offset)
             return self.f.read(length)
 
-    def read(self, *, fast: bool) -> tuple[ProbeLog, SessionMeta]:
+    def read(self, *, fast: bool, strict: bool = False) -> tuple[ProbeLog, SessionMeta]:
         from mcap.reader import SeekingReader
 
         head = self.f.read(4096)
         hl = header_library(head)
+        if hl is None and head[:8] == MAGIC and len(head) == self.size:
+            raise self.fail(
+                f"file truncated: it ends at byte {self.size}, inside the MCAP header; "
+                "nothing to recover"
+            )
         if hl is None:
             raise self.fail(
                 f"expected an MCAP session file (magic and header), found {head[:8]!r}"
@@ -705,12 +733,12 @@ class _SessionReader(ChunkReader):
         if not library.startswith(LIBRARY_PREFIX):
             raise self.fail(
                 f"expected a surfid session file, found an MCAP file written by "
-                f"{library!r} (read it as a ROS 2 bag: --format mcap)"
+                f"{snippet(library)} (read it as a ROS 2 bag: --format mcap)"
             )
         if profile != "ros2":
-            raise self.fail(f"expected MCAP profile 'ros2', got {profile!r}")
-        if self.size < 8 + 37 + 17:
-            raise self.fail("file truncated (no footer)")
+            raise self.fail(f"expected MCAP profile 'ros2', got {snippet(profile)}")
+        if not is_complete(self.f, self.size):
+            return self._recover(fast=fast, strict=strict, library=library)
         self.f.seek(self.size - 37)
         tail = self.f.read(37)
         if tail[:9] != b"\x02\x14" + bytes(7) or tail[-8:] != MAGIC:
@@ -733,21 +761,11 @@ class _SessionReader(ChunkReader):
                 f"session format {version} is newer than this surfid reads "
                 f"({FORMAT_VERSION}); update surfid"
             )
-        sess = md["session"]
         by_topic = {}
         for ch in summary.channels.values():
             schema = summary.schemas.get(ch.schema_id)
             by_topic[ch.topic] = (ch, schema.name if schema else "")
-        fields = set(filter(None, sess.get("fields", "").split(",")))
-        want = {TOPIC_JOINTS: JOINT_STATE, TOPIC_WRENCH: WRENCH_STAMPED}
-        if "q_ref" in fields:
-            want[TOPIC_REFERENCE] = JOINT_STATE
-        for topic, (_, sname) in by_topic.items():
-            if sname == WRENCH_STAMPED:
-                want.setdefault(topic, WRENCH_STAMPED)
-        for topic, kind in want.items():
-            if topic not in by_topic or by_topic[topic][1] != kind:
-                raise self.fail(f"topic {topic} ({kind}) missing")
+        fields, want = self._wanted(md, {t: k for t, (_, k) in by_topic.items()})
         chan = {by_topic[t][0].id: t for t in want}
         gathered: dict[str, dict[str, NDArray]] = {}
         slow = set(chan)
@@ -762,6 +780,143 @@ class _SessionReader(ChunkReader):
                 for by_topic_name, (ch, _) in by_topic.items()
             }
         return self._assemble(md, gathered, fields, library, counts, fast_path=not slow)
+
+    def _wanted(self, md, kinds: Mapping[str, str]) -> tuple[set[str], dict[str, str]]:
+        """The log's fields and the topics to read (topic -> type), from the metadata."""
+        for name in ("surfid", "session", "source", "robot", "meta", "notes"):
+            if name not in md:
+                raise self.fail(f"metadata record {name!r} missing")
+        fields = set(filter(None, md["session"].get("fields", "").split(",")))
+        want = {TOPIC_JOINTS: JOINT_STATE, TOPIC_WRENCH: WRENCH_STAMPED}
+        if "q_ref" in fields:
+            want[TOPIC_REFERENCE] = JOINT_STATE
+        for topic, sname in kinds.items():
+            if sname == WRENCH_STAMPED:
+                want.setdefault(topic, WRENCH_STAMPED)
+        for topic, kind in want.items():
+            if kinds.get(topic) != kind:
+                raise self.fail(f"topic {topic} ({kind}) missing")
+        return fields, want
+
+    # -- files cut short -------------------------------------------------------------
+
+    def _recover(self, *, fast: bool, strict: bool, library: str):
+        """Read a file without summary or footer up to its last complete sample."""
+        if strict:
+            sal = salvage_mcap(self.f, self.size, decode=False)
+            raise self.fail(
+                f"file cut short (no summary or footer): {sal.describe()}; expected a "
+                "complete MCAP file (--strict refuses to recover it)"
+            )
+        parts: dict[int, list[dict[str, Any]]] = {}
+        layouts: dict[int, Any] = {}
+        decoders: dict[int, Any] = {}
+        info: dict[str, Any] = {}
+        slow: set[int] = set()
+
+        def on_stream(raw, offsets, sal: Salvage) -> None:
+            for cid, offs in offsets.items():
+                ch = sal.channels.get(cid)
+                kind = sal.schemas.get(ch[1], ("",))[0] if ch else ""
+                if kind not in (JOINT_STATE, WRENCH_STAMPED):
+                    continue
+                where = np.asarray(offs, np.int64)
+                if fast and cid not in slow:
+                    try:
+                        if cid not in layouts:
+                            layouts[cid] = self._learn(raw, int(where[0]), kind)
+                        parts.setdefault(cid, []).append(
+                            self._extract(raw, where, cid, layouts[cid]))
+                        continue
+                    except (_Mismatch, struct.error, ValueError, UnicodeDecodeError):
+                        slow.add(cid)  # this and later streams message by message
+                parts.setdefault(cid, []).append(
+                    self._decode_stream(raw, offs, cid, kind, ch[0], sal, decoders, info))
+
+        sal = salvage_mcap(self.f, self.size, on_stream)
+        where = sal.describe()
+        md = sal.metadata
+        lost_meta = [n for n in ("surfid", "session", "source", "robot", "meta", "notes")
+                     if n not in md]
+        if lost_meta:
+            raise self.fail(
+                f"file cut short (no summary or footer): {where}; its metadata records "
+                f"({', '.join(lost_meta)}) are lost (written at the end of the file by "
+                "older surfid versions, or the cut is before them): nothing to recover"
+            )
+        version = int(md["surfid"]["format_version"])
+        if version > FORMAT_VERSION:
+            raise self.fail(
+                f"session format {version} is newer than this surfid reads "
+                f"({FORMAT_VERSION}); update surfid"
+            )
+        by_topic = {ch[0]: (cid, sal.schemas.get(ch[1], ("",))[0])
+                    for cid, ch in sal.channels.items()}
+        fields, want = self._wanted(md, {t: k for t, (_, k) in by_topic.items()})
+        gathered: dict[str, dict[str, Any]] = {}
+        for topic in want:
+            cid = by_topic[topic][0]
+            ps = parts.get(cid, [])
+            arrays = {k: np.concatenate([p[k] for p in ps]) for k in ps[0] if k != "_layout"} \
+                if ps else {"sec": np.zeros(0, np.int64), "nsec": np.zeros(0, np.int64)}
+            arrays["_layout"] = (layouts[cid][3] if cid in layouts else
+                                 info.get(topic, () if want[topic] == JOINT_STATE else ""))
+            gathered[topic] = arrays
+        main = [TOPIC_JOINTS, TOPIC_WRENCH] + (
+            [TOPIC_REFERENCE] if TOPIC_REFERENCE in want else [])
+        n = min(gathered[t]["sec"].shape[0] for t in main)
+        total = int(md["session"]["n_samples"])
+        if n == 0:
+            raise self.fail(
+                f"file cut short (no summary or footer): {where}; no complete sample "
+                f"(of {total}) before that: nothing to recover"
+            )
+        for topic in main:
+            gathered[topic] = {k: (v[:n] if isinstance(v, np.ndarray) else v)
+                               for k, v in gathered[topic].items()}
+        js = gathered[TOPIC_JOINTS]
+        last = int(js["sec"][-1]) * 10**9 + int(js["nsec"][-1])
+        for topic in want:
+            if topic in main:
+                continue
+            a = gathered[topic]
+            keep = a["sec"] * 10**9 + a["nsec"] <= last
+            gathered[topic] = {k: (v[keep] if isinstance(v, np.ndarray) else v)
+                               for k, v in a.items()}
+        sess = dict(md["session"])
+        sess["n_samples"] = str(n)
+        ranges = [[a, min(b, n)] for a, b in json.loads(sess.get("invalid_ranges", "[]"))
+                  if a < n]
+        sess["invalid_ranges"] = json.dumps(ranges)
+        md = {**md, "session": sess}
+        counts = {topic: int(a["sec"].shape[0]) for topic, a in gathered.items()}
+        log, meta = self._assemble(md, gathered, fields, library, counts,
+                                   fast_path=fast and not slow)
+        lost = total - n
+        note = (
+            f"{self.path}: file cut short (no summary or footer; the writer stopped "
+            f"mid-write?): {where}; recovered {n} of {total} samples, t = "
+            f"{log.t[0]:.3f}..{log.t[-1]:.3f} s ({lost} samples lost)"
+        )
+        log = log.with_notes(Note(kind="warning", step="ingest", message=note, count=lost))
+        return log, dataclasses.replace(meta, recovery=note)
+
+    def _decode_stream(self, raw, offs, cid, kind, topic, sal, decoders, info):
+        """One stream's messages of channel ``cid``, decoded one by one (``mcap_ros2``)."""
+        from mcap.records import Schema
+        from mcap_ros2.decoder import DecoderFactory
+
+        if cid not in decoders:
+            sid = sal.channels[cid][1]
+            name, enc, data = sal.schemas[sid]
+            decoders[cid] = DecoderFactory().decoder_for(
+                "cdr", Schema(id=sid, name=name, encoding=enc, data=data))
+        rows: dict[str, list] = {}
+        for off in offs:
+            (length,) = struct.unpack_from("<Q", raw, off + 1)
+            msg = decoders[cid](bytes(raw[off + _REC_HEAD : off + 9 + length]))
+            self._append_decoded(rows, msg, kind, topic, info)
+        return self._decoded_arrays(rows, kind, topic, info)
 
     # -- assembly ------------------------------------------------------------------
 

@@ -625,12 +625,30 @@ def test_missing_file_and_directory(tmp_path):
 
 
 def test_truncated_session(written, tmp_path):
+    # cut short: recovered up to the last complete sample with a warning, refused
+    # with strict=True; cut inside the header: nothing to recover
+    # (tests/io/test_truncated.py has the cuts at 10/50/90/99 % and mid-record)
     data = written[0].read_bytes()
-    for cut in (30, len(data) // 2, len(data) - 10):
+    path = tmp_path / "cut30.mcap"
+    path.write_bytes(data[:30])
+    with pytest.raises(LogFormatError, match=r"truncated: it ends at byte 30, inside the "
+                                             r"MCAP header; nothing to recover"):
+        read_session(path)
+    for cut in (len(data) // 2, len(data) - 10):
         path = tmp_path / f"cut{cut}.mcap"
         path.write_bytes(data[:cut])
-        with pytest.raises(LogFormatError, match=r"truncated|summary|damaged"):
-            read_session(path)
+        with pytest.raises(LogFormatError, match=r"cut short \(no summary or footer\): "
+                                                 r"readable up to byte \d+ of " + str(cut)):
+            read_session(path, strict=True)
+    # the middle of this small file's only chunk: no zstd block is complete
+    with pytest.raises(LogFormatError, match=r"chunk record of \d+ bytes cut short; .*no "
+                                             r"complete sample \(of 240\) before that"):
+        read_session(tmp_path / f"cut{len(data) // 2}.mcap")
+    # in the summary: every sample is there
+    log, meta = read_session(tmp_path / f"cut{len(data) - 10}.mcap")
+    assert_same_log(log, dataclasses.replace(written[1], notes=log.notes))
+    assert meta.recovery and meta.recovery in log.notes[-1].message
+    assert log.notes[-1].kind == "warning" and "recovered 240 of 240 samples" in meta.recovery
 
 
 @settings(

@@ -15,7 +15,8 @@ every output). A rerun skips the sessions whose manifest still matches and
 redoes the others, so a batch killed at any moment and run again ends with
 the outputs of an uninterrupted run. A file that fails, or crashes its
 worker, is listed in ``OUTDIR/failures.csv`` with its traceback in
-``OUTDIR/logs/<id>.log``, and the batch goes on. The summary
+``OUTDIR/logs/<id>.log``, and the batch goes on; so does one that runs longer
+than ``[batch] session_timeout_s`` (stopped, recorded as timed out). The summary
 (``summary.parquet``, ``summary.csv``, ``index.html``) is written last, each
 file atomically.
 
@@ -26,11 +27,13 @@ Modules: :mod:`~surfid.batch.pipeline_file` (the pipeline format),
 :mod:`~surfid.batch.files` (hashes, atomic writes).
 """
 
-from surfid.batch.engine import BatchResult, dask_client, execute, run_batch
+from surfid.batch.engine import BatchResult, dask_client, execute, run_batch, run_guarded
 from surfid.batch.files import atomic_write_bytes, clean_stale, file_sha256
 from surfid.batch.pipeline_file import (
+    DEFAULT_SESSION_TIMEOUT_S,
     FORMAT_VERSION,
     STEPS,
+    BatchSettings,
     FitStep,
     IngestStep,
     InputSpec,
@@ -40,6 +43,7 @@ from surfid.batch.pipeline_file import (
     PipelineFileError,
     RobotRule,
     WorkcellStep,
+    default_pipeline_path,
     load_pipeline,
 )
 from surfid.batch.session import (
@@ -49,6 +53,7 @@ from surfid.batch.session import (
     SessionTask,
     compact_report,
     discover_sessions,
+    is_batch_outdir,
     run_session,
     session_id,
     verify_session,
@@ -62,10 +67,12 @@ from surfid.batch.summary import (
 )
 
 __all__ = [
+    "DEFAULT_SESSION_TIMEOUT_S",
     "FORMAT_VERSION",
     "MANIFEST_VERSION",
     "STEPS",
     "BatchResult",
+    "BatchSettings",
     "FitStep",
     "IngestStep",
     "InputSpec",
@@ -82,13 +89,16 @@ __all__ = [
     "clean_stale",
     "compact_report",
     "dask_client",
+    "default_pipeline_path",
     "discover_sessions",
     "execute",
     "file_sha256",
+    "is_batch_outdir",
     "load_pipeline",
     "overview_png",
     "render_index",
     "run_batch",
+    "run_guarded",
     "run_session",
     "session_id",
     "summary_frame",

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import functools
 import io
+import json
 import os
 import secrets
 import sys
@@ -26,7 +28,14 @@ from pathlib import Path
 from typing import Any
 
 from surfid import __version__
-from surfid.batch.files import atomic_write_bytes, clean_stale, remove_dir
+from surfid.batch.files import (
+    TMP_PREFIX,
+    atomic_write_bytes,
+    clean_stale,
+    file_sha256,
+    json_bytes,
+    remove_dir,
+)
 from surfid.batch.pipeline_file import Pipeline, load_pipeline
 from surfid.batch.session import (
     KnownFailure,
@@ -36,6 +45,7 @@ from surfid.batch.session import (
     _load_robot,
     _one_line,
     discover_sessions,
+    is_batch_outdir,
     run_session,
 )
 from surfid.batch.summary import write_summary
@@ -58,10 +68,19 @@ class BatchResult:
     outdir: str
     sessions: tuple[SessionResult, ...]
     seconds: float
+    notes: tuple[str, ...] = ()
+    """What the discovery skipped, one line each (FIFOs and other non-regular files,
+    the batch's own outputs, other batches' output folders)."""
+    pipeline: str = ""
+    """The pipeline file that ran."""
 
     def count(self, status: Status) -> int:
         """Number of sessions with ``status``."""
         return sum(s.status == status for s in self.sessions)
+
+    def count_outcome(self, outcome: str) -> int:
+        """Number of sessions with :attr:`SessionResult.outcome` ``outcome``."""
+        return sum(s.outcome == outcome for s in self.sessions)
 
     @property
     def n_failed(self) -> int:
@@ -193,9 +212,90 @@ def _import_summary_libraries() -> None:
         import pyarrow.parquet  # noqa: F401
 
 
+TIMEOUT_EXIT_STATUS = 75
+"""Exit status of a worker process stopped by the session timeout."""
+
+
+def _timeout_marker(task: SessionTask) -> Path:
+    """Where a worker records that it stopped ``task`` (removed by :func:`clean_stale`)."""
+    return Path(task.outdir) / f"{TMP_PREFIX}timeout-{task.session_id}"
+
+
+def _timed_out_result(task: SessionTask, timeout: float) -> SessionResult:
+    sha = ""
+    with contextlib.suppress(Exception):
+        sha = file_sha256(task.input_path)
+    msg = (
+        f"{task.input_path}: timed out after {timeout:g} s and was stopped "
+        "([batch] session_timeout_s of the pipeline)"
+    )
+    return SessionResult(
+        session_id=task.session_id,
+        key=task.key,
+        input_path=task.input_path,
+        status="failed",
+        error=msg,
+        traceback=msg + "\n",
+        input_sha256=sha,
+        timed_out=True,
+        seconds=timeout,
+    )
+
+
+def _recorded_timeout(task: SessionTask) -> float | None:
+    """The timeout after which a worker stopped ``task`` in this batch, if it did."""
+    try:
+        rec = json.loads(_timeout_marker(task).read_bytes())
+        if rec.get("session") == task.session_id:
+            return float(rec["timeout_s"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass
+    return None
+
+
+def _expire(marker: Path, session: str, timeout: float) -> None:
+    """Record the timeout and end the worker process (a thread cannot be stopped)."""
+    try:
+        atomic_write_bytes(marker, json_bytes({"session": session, "timeout_s": timeout}))
+    finally:
+        os._exit(TIMEOUT_EXIT_STATUS)
+
+
+def run_guarded(
+    task: SessionTask,
+    *,
+    function: Callable[[SessionTask], SessionResult] = run_session,
+    timeout: float | None = None,
+) -> SessionResult:
+    """``function(task)`` on a worker, stopped after ``timeout`` seconds.
+
+    Python cannot stop a running thread, so a session that overruns ends its
+    worker process (the nanny starts a new one) after writing a marker in
+    OUTDIR; the scheduler retries the task, and the retry, finding the marker,
+    returns the timed-out result at once. ``timeout`` None or 0: no limit.
+    """
+    if not timeout:
+        return function(task)
+    recorded = _recorded_timeout(task)
+    if recorded is not None:
+        return _timed_out_result(task, recorded)
+    timer = threading.Timer(
+        timeout, _expire, args=(_timeout_marker(task), task.session_id, timeout)
+    )
+    timer.daemon = True
+    timer.start()
+    try:
+        return function(task)
+    finally:
+        timer.cancel()
+
+
 def _crash_result(task: SessionTask, err: BaseException) -> SessionResult:
     from distributed import KilledWorker
 
+    recorded = _recorded_timeout(task)
+    if recorded is not None:
+        return _timed_out_result(task, recorded)
     if isinstance(err, KilledWorker):
         msg = (
             f"{task.input_path}: the worker process died while processing this file "
@@ -221,8 +321,13 @@ def execute(
     *,
     on_result: Callable[[SessionResult], None] | None = None,
     function: Callable[[SessionTask], SessionResult] = run_session,
+    timeout: float | None = None,
 ) -> list[SessionResult]:
-    """Submit one task per session to ``client`` and gather them as they complete."""
+    """Submit one task per session to ``client`` and gather them as they complete.
+
+    ``timeout`` [s] stops a session that runs longer (:func:`run_guarded`); it is
+    then a failed session with ``timed_out`` set, and the batch goes on.
+    """
     from distributed import as_completed
 
     if not tasks:
@@ -232,7 +337,13 @@ def execute(
     keys = [f"surfid-session-{t.session_id}-{token}" for t in tasks]
     futures = dict(
         zip(
-            client.map(function, list(tasks), key=keys, pure=False, retries=0),
+            client.map(
+                functools.partial(run_guarded, function=function, timeout=timeout),
+                list(tasks),
+                key=keys,
+                pure=False,
+                retries=0,
+            ),
             tasks,
             strict=True,
         )
@@ -261,9 +372,11 @@ FAILURE_COLUMNS = (
     "pipeline_sha256",
     "robot_sha256",
     "surfid_version",
+    "timeout_s",
 )
-"""Columns of ``failures.csv``; ``kind`` is ``error`` (an exception, reproducible) or
-``crash`` (the worker died; retried on the next run)."""
+"""Columns of ``failures.csv``; ``kind`` is ``error`` (an exception, reproducible),
+``timeout`` (stopped after ``timeout_s``; not rerun while the input and the timeout
+are unchanged) or ``crash`` (the worker died; retried on the next run)."""
 
 
 def _log_text(r: SessionResult) -> str:
@@ -271,8 +384,17 @@ def _log_text(r: SessionResult) -> str:
     return f"{head}\n\n{r.traceback}"
 
 
+def _failure_kind(r: SessionResult) -> str:
+    if r.timed_out:
+        return "timeout"
+    return "error" if r.input_sha256 else "crash"
+
+
 def _write_failure_logs(
-    outdir: Path, tasks: Sequence[SessionTask], results: Sequence[SessionResult]
+    outdir: Path,
+    tasks: Sequence[SessionTask],
+    results: Sequence[SessionResult],
+    timeout: float | None = None,
 ) -> None:
     logs = outdir / "logs"
     logs.mkdir(exist_ok=True)
@@ -288,7 +410,7 @@ def _write_failure_logs(
     w.writerow(FAILURE_COLUMNS)
     for sid, r in failed.items():
         t = by_id[sid]
-        kind = "error" if r.input_sha256 else "crash"
+        kind = _failure_kind(r)
         w.writerow(
             [
                 sid,
@@ -300,13 +422,17 @@ def _write_failure_logs(
                 t.pipeline_sha256,
                 t.robot_sha256,
                 __version__,
+                f"{timeout:g}" if timeout else "",
             ]
         )
     atomic_write_bytes(outdir / "failures.csv", buf.getvalue().encode("utf-8"))
 
 
-def _known_failures(outdir: Path, tasks: Sequence[SessionTask]) -> list[SessionTask]:
-    """``tasks`` with the failures of the previous run attached (same settings only)."""
+def _known_failures(
+    outdir: Path, tasks: Sequence[SessionTask], timeout: float | None = None
+) -> list[SessionTask]:
+    """``tasks`` with the failures of the previous run attached (same settings only;
+    a timeout only while the timeout is unchanged)."""
     import dataclasses
 
     try:
@@ -319,7 +445,13 @@ def _known_failures(outdir: Path, tasks: Sequence[SessionTask]) -> list[SessionT
         r = rows.get(t.session_id)
         if (
             r
-            and r.get("kind") == "error"
+            and (
+                r.get("kind") == "error"
+                or (
+                    r.get("kind") == "timeout"
+                    and r.get("timeout_s") == (f"{timeout:g}" if timeout else "")
+                )
+            )
             and r.get("input_sha256")
             and r.get("pipeline_sha256") == t.pipeline_sha256
             and r.get("robot_sha256") == t.robot_sha256
@@ -336,7 +468,10 @@ def _known_failures(outdir: Path, tasks: Sequence[SessionTask]) -> list[SessionT
                 t = dataclasses.replace(
                     t,
                     known_failure=KnownFailure(
-                        input_sha256=r["input_sha256"], error=r["error"], traceback=tb
+                        input_sha256=r["input_sha256"],
+                        error=r["error"],
+                        traceback=tb,
+                        timed_out=r.get("kind") == "timeout",
                     ),
                 )
         out.append(t)
@@ -389,30 +524,54 @@ def run_batch(
     ------
     PipelineError
         Invalid pipeline file, missing input folder, ``outdir`` locked by
-        another batch, or no scheduler at ``scheduler``.
+        another batch, ``outdir`` not empty and not a batch output folder, or no
+        scheduler at ``scheduler``.
+    InputOverwriteError
+        ``outdir`` is an input folder or holds one (it may lie inside one).
     """
+    from surfid._files import check_output_path, guard_outputs, output_error
+
     t0 = time.perf_counter()
     pipe = pipeline if isinstance(pipeline, Pipeline) else load_pipeline(pipeline)
     out = Path(outdir).resolve()
-    if out.exists() and not out.is_dir():
-        raise PipelineError(f"{out}: exists and is not a folder")
-    tasks = discover_sessions(input_dirs, pipe, out)
+    check_output_path(out, folder=True)
+    # OUTDIR may lie inside an input folder (it is skipped there), but must not be
+    # one, nor hold one: a rerun, --prune and the failure logs rewrite what is in it
+    guard_outputs([out], input_dirs, folder=True, inside_ok=True)
+    if (
+        out.is_dir()
+        and any(out.iterdir())
+        and not ((out / ".lock").exists() or is_batch_outdir(out))
+    ):
+        raise PipelineError(
+            f"{out}: exists, is not empty and is not the output folder of a surfid "
+            "batch; choose a new or empty folder"
+        )
+    notes: list[str] = []
+    tasks = discover_sessions(input_dirs, pipe, out, notes)
+    timeout = pipe.batch.session_timeout_s or None
     for robot, sha in {(t.robot, t.robot_sha256) for t in tasks}:
         _load_robot(robot, sha)  # a bad robot file fails the batch, once, here
     # connect first: a batch that cannot start leaves no OUTDIR behind
     with dask_client(jobs, scheduler, verbose) as client:
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:  # an immutable or read-only parent, a full disk
+            raise output_error(err, out, "cannot create the output folder") from None
         with _lock(out):
             clean_stale(out)
             (out / "sessions").mkdir(exist_ok=True)
             if not retry_failed:
-                tasks = _known_failures(out, tasks)
+                tasks = _known_failures(out, tasks, timeout)
             # the summary's libraries load on the client while the workers compute
             threading.Thread(target=_import_summary_libraries, daemon=True).start()
             bar = _Progress(len(tasks), progress)
             try:
                 results = execute(
-                    client, tasks, on_result=lambda r: bar.update(r.status)
+                    client,
+                    tasks,
+                    on_result=lambda r: bar.update(r.status),
+                    timeout=timeout,
                 )
             finally:
                 bar.close()
@@ -422,12 +581,16 @@ def run_batch(
                 for p in (out / "sessions").iterdir():
                     if p.is_dir() and p.name not in keep:
                         remove_dir(p)
-            _write_failure_logs(out, tasks, results)
+            _write_failure_logs(out, tasks, results, timeout)
             if "workcell" in pipe.steps:
                 _write_workcell(out, pipe, results)
-            write_summary(out, pipe, results)
+            write_summary(out, pipe, results, notes)
     return BatchResult(
-        outdir=str(out), sessions=tuple(results), seconds=time.perf_counter() - t0
+        outdir=str(out),
+        sessions=tuple(results),
+        seconds=time.perf_counter() - t0,
+        notes=tuple(notes),
+        pipeline=pipe.path,
     )
 
 

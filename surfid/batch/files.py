@@ -1,6 +1,7 @@
 """Hashes and atomic file operations of the batch engine.
 
-Files are written to a temporary name in their folder and renamed into
+The primitives live in :mod:`surfid._files` (one module for every command);
+this module re-exports them under the batch's names. Files are written to a temporary name in their folder and renamed into
 place; folders are built under a temporary name and swapped in
 (:func:`swap_dir`). :func:`clean_stale` removes what an interrupted batch
 left behind. Temporary names start with ``.tmp-``, folders set aside for
@@ -9,26 +10,37 @@ removal with ``.trash-``.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
-import secrets
 import shutil
 from pathlib import Path
 from typing import Any
 
-TMP_PREFIX = ".tmp-"
-TRASH_PREFIX = ".trash-"
+from surfid._files import (
+    TMP_PREFIX,
+    TRASH_PREFIX,
+    NotRegularFileError,
+    atomic_write_bytes,
+    file_sha256,
+    remove_tree,
+    replace_dir,
+)
 
-
-def file_sha256(path: str | os.PathLike[str]) -> str:
-    """SHA-256 (hex) of a file's bytes, read in 1 MiB blocks."""
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(1 << 20):
-            h.update(block)
-    return h.hexdigest()
+__all__ = [
+    "TMP_PREFIX",
+    "TRASH_PREFIX",
+    "NotRegularFileError",
+    "atomic_write_bytes",
+    "clean_stale",
+    "file_sha256",
+    "file_sha256_or_none",
+    "json_bytes",
+    "json_sha256",
+    "remove_dir",
+    "robot_sha256",
+    "swap_dir",
+]
 
 
 def file_sha256_or_none(path: str | None) -> str | None:
@@ -60,53 +72,20 @@ def robot_sha256(robot: str) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder."""
-    path = Path(path)
-    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{secrets.token_hex(4)}")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def json_bytes(obj: Any) -> bytes:
     return (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode("utf-8")
 
 
 def swap_dir(tmp: Path, final: Path) -> None:
-    """Move the finished folder ``tmp`` to ``final``, replacing an old one.
-
-    ``rename`` cannot replace a non-empty folder, so the old one is first
-    renamed aside (``.trash-*``, removed afterwards and on the next start).
-    """
-    for _ in range(5):
-        try:
-            os.rename(tmp, final)
-            return
-        except OSError:
-            if not final.exists():
-                raise
-            trash = final.with_name(
-                f"{TRASH_PREFIX}{final.name}.{secrets.token_hex(4)}"
-            )
-            with contextlib.suppress(FileNotFoundError):
-                os.rename(final, trash)
-            shutil.rmtree(trash, ignore_errors=True)
-    os.rename(tmp, final)
+    """Move the finished folder ``tmp`` to ``final``, replacing an old one
+    (:func:`surfid._files.replace_dir`: the old one is renamed aside, ``.trash-*``,
+    and removed; leftovers are removed on the next start)."""
+    replace_dir(tmp, final)
 
 
 def remove_dir(path: Path) -> None:
     """Remove a folder safely: renamed aside first, so no half-removed folder stays."""
-    if not path.exists():
-        return
-    trash = path.with_name(f"{TRASH_PREFIX}{path.name}.{secrets.token_hex(4)}")
-    with contextlib.suppress(FileNotFoundError):
-        os.rename(path, trash)
-    shutil.rmtree(trash, ignore_errors=True)
+    remove_tree(path)
 
 
 def clean_stale(outdir: str | os.PathLike[str]) -> int:

@@ -146,6 +146,12 @@ class FitStep:
     """Inlier limit on the normal angle [rad] (``angle_threshold_deg`` in the file)."""
     min_inliers: int | None = None
     max_surfaces: int | None = None
+    flatness_tolerance: float | None = None
+    """Systematic floor of the model selection [m] (``flatness_tolerance_mm``),
+    the floor whatever the chord; None: the robot description's ``accuracy``,
+    ``min(flatness_mm, flatness_relative * chord)``."""
+    max_radius: float | None = None
+    """Largest radius identified as a cylinder or sphere [m] (``max_radius_m``)."""
     write_html: bool = True
     write_mesh: bool = True
     write_mcap: bool = True
@@ -160,6 +166,8 @@ class FitStep:
             "angle_threshold": self.angle_threshold,
             "min_inliers": self.min_inliers,
             "max_surfaces": self.max_surfaces,
+            "flatness_tolerance": self.flatness_tolerance,
+            "max_radius": self.max_radius,
         }
         return FitOptions(
             **{k: v for k, v in given.items() if v is not None},
@@ -181,6 +189,24 @@ class WorkcellStep:
 
     rapid: bool = False
     ros2: bool = False
+
+
+DEFAULT_SESSION_TIMEOUT_S = 1800.0
+"""Default of ``[batch] session_timeout_s``: half an hour for one session."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BatchSettings:
+    """How the batch runs its sessions (not part of a session's hash).
+
+    Attributes
+    ----------
+    session_timeout_s : float
+        A session still running after this many seconds [s] is stopped and
+        recorded as timed out (``failures.csv`` kind ``timeout``); 0: no limit.
+    """
+
+    session_timeout_s: float = DEFAULT_SESSION_TIMEOUT_S
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -209,6 +235,7 @@ class Pipeline:
         unless a rule already matches everything.
     ingest, payload, fit, workcell : step settings
     output : OutputSpec
+    batch : BatchSettings
     """
 
     path: str
@@ -222,6 +249,7 @@ class Pipeline:
     fit: FitStep = field(default_factory=FitStep)
     workcell: WorkcellStep = field(default_factory=WorkcellStep)
     output: OutputSpec = field(default_factory=OutputSpec)
+    batch: BatchSettings = field(default_factory=BatchSettings)
 
     def session_config(self) -> dict[str, Any]:
         """What determines a session's outputs (hashed into its manifest)."""
@@ -404,7 +432,9 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         raise PipelineFileError(f"not a valid TOML file: {err}", path=p) from err
     top = _Table(doc, p, "")
-    top.check_keys(("format_version", "pipeline", "input", "robot", *STEPS, "output"))
+    top.check_keys(
+        ("format_version", "pipeline", "input", "robot", *STEPS, "output", "batch")
+    )
     version = doc.get("format_version", FORMAT_VERSION)
     if version != FORMAT_VERSION:
         raise top.fail("format_version", str(FORMAT_VERSION), version)
@@ -484,6 +514,8 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
             "angle_threshold_deg",
             "min_inliers",
             "max_surfaces",
+            "flatness_tolerance_mm",
+            "max_radius_m",
             "write_html",
             "write_mesh",
             "write_mcap",
@@ -492,6 +524,7 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
     )
     dist = ft.number("distance_threshold_mm")
     angle = ft.number("angle_threshold_deg")
+    flat = ft.number("flatness_tolerance_mm")
     fit = FitStep(
         kinds=ft.strings("kinds", KINDS, KINDS, nonempty=True),
         seed=ft.int("seed", 0) or 0,
@@ -500,6 +533,8 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
         angle_threshold=None if angle is None else math.radians(angle),
         min_inliers=ft.int("min_inliers", None, minimum=1),
         max_surfaces=ft.int("max_surfaces", None, minimum=1),
+        flatness_tolerance=None if flat is None else flat * 1e-3,
+        max_radius=ft.number("max_radius_m"),
         write_html=ft.bool("write_html", True),
         write_mesh=ft.bool("write_mesh", True),
         write_mcap=ft.bool("write_mcap", True),
@@ -515,6 +550,17 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
         summary_parquet=out.bool("summary_parquet", True),
         index_html=out.bool("index_html", True),
     )
+    bt = top.table("batch")
+    bt.check_keys(("session_timeout_s",))
+    timeout = bt.doc.get("session_timeout_s", DEFAULT_SESSION_TIMEOUT_S)
+    if (
+        isinstance(timeout, bool)
+        or not isinstance(timeout, int | float)
+        or not (math.isfinite(timeout) and timeout >= 0)
+    ):
+        raise bt.fail(
+            "session_timeout_s", "a number of seconds >= 0 (0: no limit)", timeout
+        )
     return Pipeline(
         path=str(p),
         name=pipe.str("name", p.stem) or p.stem,
@@ -527,7 +573,32 @@ def load_pipeline(path: str | os.PathLike[str]) -> Pipeline:
         fit=fit,
         workcell=workcell,
         output=output,
+        batch=BatchSettings(session_timeout_s=float(timeout)),
     )
+
+
+DEFAULT_PIPELINE = "lab_session.toml"
+"""The pipeline ``surfid batch`` runs without ``-p`` (a copy of
+``pipelines/lab_session.toml`` shipped in the package)."""
+
+
+def default_pipeline_path() -> Path:
+    """The bundled default pipeline file (``surfid/batch/data/lab_session.toml``).
+
+    Raises
+    ------
+    PipelineError
+        The package was installed without its data files.
+    """
+    from importlib import resources
+
+    path = Path(str(resources.files("surfid.batch") / "data" / DEFAULT_PIPELINE))
+    if not path.is_file():
+        raise PipelineError(
+            f"{path}: the bundled default pipeline is missing (surfid installed "
+            "without its package data); give a pipeline file with -p"
+        )
+    return path
 
 
 @functools.lru_cache(maxsize=256)

@@ -88,18 +88,31 @@ class KnownFailure:
     input_sha256: str
     error: str
     traceback: str
+    timed_out: bool = False
+
+
+def is_batch_outdir(folder: str | os.PathLike[str]) -> bool:
+    """True if ``folder`` looks like the output folder of a ``surfid batch``
+    (it holds the batch's lock file and a ``sessions/`` folder)."""
+    folder = Path(folder)
+    return (folder / ".lock").is_file() and (folder / "sessions").is_dir()
 
 
 def discover_sessions(
     input_dirs: Sequence[str | os.PathLike[str]],
     pipeline: Pipeline,
     outdir: str | os.PathLike[str],
+    notes: list[str] | None = None,
 ) -> list[SessionTask]:
     """Every file below ``input_dirs`` that the pipeline's input globs select.
 
-    Hidden files and folders (names starting with ``.``) and ``outdir`` are
-    skipped. With several input folders, a session's key is
-    ``<folder name>/<relative path>``.
+    Hidden files and folders (names starting with ``.``), ``outdir`` and the
+    output folders of other batches (:func:`is_batch_outdir`) are skipped, and
+    so is a selected name that is not a regular file (a FIFO, a device, a
+    socket, a broken link: checked with :func:`os.stat`, never opened) or whose
+    real path lies inside ``outdir``; each such skip is appended to ``notes``.
+    With several input folders, a session's key is ``<folder name>/<relative
+    path>``.
 
     Raises
     ------
@@ -107,6 +120,11 @@ def discover_sessions(
         An input folder does not exist, two input folders share a name, or
         two sessions would share an id.
     """
+    import stat
+
+    from surfid._files import file_type
+
+    notes = [] if notes is None else notes
     roots = [Path(d).resolve() for d in input_dirs]
     if not roots:
         raise PipelineError("no input folder given")
@@ -131,17 +149,35 @@ def discover_sessions(
     for root in roots:
         for dirpath, dirnames, filenames in os.walk(root):
             here = Path(dirpath)
-            dirnames[:] = sorted(
-                d
-                for d in dirnames
-                if not d.startswith(".") and (here / d).resolve() != out
-            )
+            kept = []
+            for d in sorted(dirnames):
+                if d.startswith(".") or (here / d).resolve() == out:
+                    continue
+                if is_batch_outdir(here / d):
+                    notes.append(f"{here / d}: skipped: the output folder of another "
+                                 "surfid batch")
+                    continue
+                kept.append(d)
+            dirnames[:] = kept
             for fname in sorted(filenames):
                 if fname.startswith("."):
                     continue
                 full = here / fname
                 rel = full.relative_to(root).as_posix()
                 if not any(r.match(rel) for r in inc) or any(r.match(rel) for r in exc):
+                    continue
+                try:
+                    st = os.stat(full)  # never open: a FIFO would block
+                except OSError as err:
+                    notes.append(f"{full}: skipped: cannot be read "
+                                 f"({err.strerror or type(err).__name__})")
+                    continue
+                if not stat.S_ISREG(st.st_mode):
+                    notes.append(f"{full}: skipped: a {file_type(st)}, not a regular file")
+                    continue
+                real = Path(os.path.realpath(full))
+                if real == out or out in real.parents:
+                    notes.append(f"{full}: skipped: it is an output of this batch ({real})")
                     continue
                 key = rel if len(roots) == 1 else f"{root.name}/{rel}"
                 sid = session_id(key)
@@ -186,6 +222,20 @@ class SessionResult:
     report: Mapping[str, Any] | None = None
     """The session's ``report.json``, compacted (:func:`compact_report`), or None."""
     seconds: float = 0.0
+    timed_out: bool = False
+    """The session was stopped after ``[batch] session_timeout_s`` (a failure)."""
+
+    @property
+    def outcome(self) -> str:
+        """``"ok"``, ``"no surface"`` (the fit ran and identified none: its diagnostic
+        report is in the session folder), ``"no fit"`` (no fit step), ``"timeout"`` or
+        ``"failed"``."""
+        if self.status == "failed":
+            return "timeout" if self.timed_out else "failed"
+        fit = ((self.manifest or {}).get("steps") or {}).get("fit")
+        if fit is None:
+            return "no fit"
+        return "no surface" if not fit.get("surfaces") else "ok"
 
 
 REPORT_DROP = ("residuals", "local")
@@ -426,6 +476,7 @@ def run_session(task: SessionTask) -> SessionResult:
                 traceback=known.traceback,
                 input_sha256=input_sha,
                 known=True,
+                timed_out=known.timed_out,
                 seconds=time.perf_counter() - t0,
             )
         if manifest is None:

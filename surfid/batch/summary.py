@@ -32,6 +32,7 @@ SUMMARY_LEADING = (
     "format",
     "started",
     "time_source",
+    "status",
     "surface",
     "kind",
     "n_inliers",
@@ -65,7 +66,11 @@ def _flatten(prefix: str, value: Any, row: dict[str, Any]) -> None:
 def summary_rows(results: Sequence[SessionResult]) -> list[dict[str, Any]]:
     """One row per identified surface per successful session.
 
-    A session without any surface gets one row with an empty ``kind``.
+    ``status`` is the session's :attr:`~surfid.batch.session.SessionResult.outcome`:
+    ``ok``, ``no surface`` (the fit ran and identified none; its diagnostic report
+    is in the session folder) or ``no fit`` (a pipeline without a fit step). A
+    session without any surface gets one row with ``surface`` -1 and an empty
+    ``kind``.
     """
     rows = []
     for r in sorted(results, key=lambda r: r.session_id):
@@ -79,6 +84,7 @@ def summary_rows(results: Sequence[SessionResult]) -> list[dict[str, Any]]:
             "format": inp.get("format", ""),
             "started": inp.get("started", ""),
             "time_source": inp.get("time_source", ""),
+            "status": r.outcome,
             "warnings": len(report.get("warnings") or ()),
         }
         surfaces = report.get("surfaces") or []
@@ -113,7 +119,7 @@ def summary_frame(results: Sequence[SessionResult]):
     cols = list(SUMMARY_LEADING)
     extra = sorted({k for row in rows for k in row} - set(cols))
     df = pd.DataFrame(rows, columns=cols + extra)
-    for c in ("session", "input", "format", "started", "time_source", "kind"):
+    for c in ("session", "input", "format", "started", "time_source", "status", "kind"):
         df[c] = df[c].astype("string")
     for c in ("surface", "warnings"):
         df[c] = df[c].astype("int64")
@@ -122,8 +128,16 @@ def summary_frame(results: Sequence[SessionResult]):
     return df
 
 
-def write_summary(out: Path, pipe: Pipeline, results: Sequence[SessionResult]) -> None:
-    """``summary.parquet``, ``summary.csv`` and ``index.html``, each atomically."""
+def write_summary(
+    out: Path,
+    pipe: Pipeline,
+    results: Sequence[SessionResult],
+    notes: Sequence[str] = (),
+) -> None:
+    """``summary.parquet``, ``summary.csv`` and ``index.html``, each atomically.
+
+    ``notes`` (what the discovery skipped) are listed in ``index.html``.
+    """
     df = summary_frame(results)
     if pipe.output.summary_parquet:
         buf = io.BytesIO()
@@ -133,7 +147,7 @@ def write_summary(out: Path, pipe: Pipeline, results: Sequence[SessionResult]) -
         text = df.to_csv(index=False, lineterminator="\n")
         atomic_write_bytes(out / "summary.csv", text.encode("utf-8"))
     if pipe.output.index_html:
-        html = render_index(pipe, results, df)
+        html = render_index(pipe, results, df, notes)
         atomic_write_bytes(out / "index.html", html.encode("utf-8"))
 
 
@@ -222,8 +236,13 @@ def _fmt_mm(x: Any) -> str:
     return "" if math.isnan(v) else f"{v * 1e3:.3f}"
 
 
-def render_index(pipe: Pipeline, results: Sequence[SessionResult], df) -> str:
+def render_index(
+    pipe: Pipeline, results: Sequence[SessionResult], df, notes: Sequence[str] = ()
+) -> str:
     """``index.html``: counts, the overview plot, a table linking every session.
+
+    Sessions without a surface are marked "no surface"; the files the
+    discovery skipped (``notes``) are listed at the end.
 
     Self-contained (the plot is an embedded PNG) and deterministic: the same
     results give the same bytes.
@@ -232,6 +251,7 @@ def render_index(pipe: Pipeline, results: Sequence[SessionResult], df) -> str:
 
     ok = [r for r in results if r.status != "failed"]
     failed = [r for r in results if r.status == "failed"]
+    no_surface = sum(r.outcome == "no surface" for r in ok)
     png = overview_png(df)
     parts = [
         "<!DOCTYPE html>",
@@ -244,7 +264,8 @@ def render_index(pipe: Pipeline, results: Sequence[SessionResult], df) -> str:
         f"<p>{_esc(pipe.description)}</p>" if pipe.description else "",
         f"<p>Pipeline <code>{_esc(Path(pipe.path).name)}</code> "
         f"(steps: {_esc(', '.join(pipe.steps))}; hash {pipe.sha256[:12]}), "
-        f"surfid {_esc(__version__)}. {len(results)} sessions: {len(ok)} processed, "
+        f"surfid {_esc(__version__)}. {len(results)} sessions: {len(ok)} processed "
+        f"({no_surface} with no surface identified), "
         f'<span class="failed">{len(failed)} failed</span>. '
         'Tables: <a href="summary.csv">summary.csv</a>, '
         '<a href="summary.parquet">summary.parquet</a>, '
@@ -267,7 +288,9 @@ def render_index(pipe: Pipeline, results: Sequence[SessionResult], df) -> str:
         outputs = (r.manifest or {}).get("outputs", {})
         page = "report.html" if "report.html" in outputs else MANIFEST
         rows = by_session.get(r.session_id, [])
-        kinds = ", ".join(str(x["kind"]) for x in rows if x["kind"]) or "none"
+        kinds = ", ".join(str(x["kind"]) for x in rows if x["kind"]) or (
+            "no surface" if r.outcome == "no surface" else "none"
+        )
         rms = ", ".join(_fmt_mm(x.get("rms_m")) for x in rows if x["kind"])
         started = (r.manifest or {}).get("input", {}).get("started", "")
         warn = rows[0]["warnings"] if rows else 0
@@ -288,5 +311,9 @@ def render_index(pipe: Pipeline, results: Sequence[SessionResult], df) -> str:
                 f'<td><a href="logs/{_esc(r.session_id)}.log">log</a></td></tr>'
             )
         parts.append("</table>")
+    if notes:
+        parts.append("<h2>Skipped</h2><ul>")
+        parts.extend(f"<li>{_esc(n)}</li>" for n in notes)
+        parts.append("</ul>")
     parts.append("</body></html>\n")
     return "\n".join(p for p in parts if p)

@@ -351,11 +351,17 @@ def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
         edges = np.linspace(a, b, k + 1).round().astype(int)
         for lo, hi in zip(edges[:-1], edges[1:], strict=True):
             if hi > lo:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    value = trim_mean(comp[lo:hi], KNOT_TRIM, axis=0)
+                if not np.all(np.isfinite(value)):
+                    # absurd readings (1e308) overflow the mean: no knot there
+                    continue
                 times.append(float(np.mean(t[lo:hi])))
-                values.append(trim_mean(comp[lo:hi], KNOT_TRIM, axis=0))
+                values.append(value)
     if not times:
         raise CalibrationError(
-            f"no free-air stretch of at least {min_duration:g} s found "
+            f"no free-air stretch of at least {min_duration:g} s with finite readings "
+            "found "
             f"({int(np.count_nonzero(free))} free-air samples): cannot estimate the bias"
         )
     n_free = int(np.count_nonzero(free))

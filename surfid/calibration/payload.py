@@ -556,10 +556,16 @@ def calibrate_payload(
     ------
     CalibrationError
         If fewer than 20 quasi-static free-air samples are found.
+    SensorFaultError
+        A run has a stuck or clipped sensor channel or a frozen joint
+        (:func:`surfid.io.faults.check_faults`).
     """
+    from surfid.io.faults import check_faults
+
     runs = [logs] if isinstance(logs, ProbeLog) else list(logs)
     if not runs:
         raise CalibrationError("no runs given")
+    check_faults(runs, robot, action="calibrate the payload")
     sels = [
         select_quasi_static(robot, log.t, log.q, log.wrench, log.valid, run=i,
                             **selection_options)

@@ -3,7 +3,8 @@
 Commands are loaded lazily from their own modules (``surfid.cli.<module>``),
 so ``surfid --help`` imports neither numpy nor any other heavy library. Every
 :class:`~surfid.errors.SurfidError` is turned into a one-line message and exit
-status 1 (add ``-vv`` for the traceback).
+status 1 (add ``-vv`` for the traceback); an error class may carry its own
+``exit_code`` (:class:`~surfid.errors.NoSurfaceError`: 3).
 """
 
 from __future__ import annotations
@@ -21,6 +22,14 @@ from surfid import __version__
 # numpy's madvise(MADV_HUGEPAGE) on large arrays makes filling fresh memory
 # several times slower on some VMs; the CLI's arrays are large and short-lived.
 os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+
+EXIT_ERROR = 1
+"""Exit status of an error (a one-line ``Error: ...`` on stderr)."""
+EXIT_USAGE = 2
+"""Exit status of a usage error (bad option or argument)."""
+EXIT_NO_SURFACE = 3
+"""Exit status of ``surfid fit`` when it ran and wrote its diagnostic report but
+identified no surface (``surfid batch``: some sessions failed)."""
 
 # command name -> (module, attribute, one-line help shown by --help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
@@ -64,7 +73,9 @@ class LazyGroup(click.Group):
             verbosity = (ctx.obj or {}).get("verbose", 0)
             if verbosity >= 2:
                 raise
-            raise click.ClickException(str(err)) from err
+            exc = click.ClickException(str(err))
+            exc.exit_code = getattr(err, "exit_code", EXIT_ERROR)
+            raise exc from err
         except MissingDependencyError as err:
             raise click.ClickException(str(err)) from err
 

@@ -20,10 +20,11 @@ EXIT_SESSIONS_FAILED = 3
     "-p",
     "--pipeline",
     "pipeline_path",
-    required=True,
+    default=None,
     metavar="PIPELINE",
     type=click.Path(exists=True, dir_okay=False),
-    help="Pipeline file (TOML), e.g. pipelines/lab_session.toml.",
+    help="Pipeline file (TOML), e.g. pipelines/lab_session.toml [default: the "
+    "bundled lab_session pipeline, a copy of pipelines/lab_session.toml].",
 )
 @click.option(
     "-o",
@@ -68,7 +69,7 @@ EXIT_SESSIONS_FAILED = 3
 def batch(
     ctx: click.Context,
     input_dirs: tuple[str, ...],
-    pipeline_path: str,
+    pipeline_path: str | None,
     outdir: str,
     jobs: int | None,
     scheduler: str | None,
@@ -83,9 +84,15 @@ def batch(
     Each session goes to OUTDIR/sessions/<id>/ with a manifest.json; failures
     are listed in OUTDIR/failures.csv (tracebacks in OUTDIR/logs/) and the
     batch goes on. OUTDIR/summary.parquet, summary.csv and index.html
-    summarise every surface. Exit status: 0 all sessions processed, 1 the
-    batch could not run (bad pipeline file, no scheduler), 3 some sessions
-    failed. See docs/batch.md.
+    summarise every surface; a session whose fit identified no surface is a
+    result ("no surface"), not a failure. A session running longer than the
+    pipeline's [batch] session_timeout_s (default 1800 s) is stopped and
+    recorded as timed out. Files that are not regular files (FIFOs, devices)
+    and the batch's own outputs are skipped and listed. OUTDIR may lie inside
+    an input folder but must not be one or hold one. Without -p the bundled
+    lab_session pipeline runs. Exit status: 0 all sessions processed, 1 the
+    batch could not run (bad pipeline file, no scheduler, OUTDIR refused), 3
+    some sessions failed or timed out. See docs/batch.md.
 
     \b
     Example:
@@ -95,6 +102,15 @@ def batch(
 
     from surfid.batch import run_batch
 
+    if pipeline_path is None:
+        from surfid.batch.pipeline_file import default_pipeline_path
+
+        pipeline_path = str(default_pipeline_path())
+        click.echo(
+            "surfid batch: no -p given: running the bundled default pipeline "
+            f"lab_session ({pipeline_path}; the same as pipelines/lab_session.toml)",
+            err=True,
+        )
     verbose = (ctx.obj or {}).get("verbose", 0)
     if (
         verbose == 0
@@ -134,17 +150,30 @@ def batch(
             f"{', '.join(input_dirs)} matches the pipeline's [input].patterns",
             err=True,
         )
+    for note in result.notes:
+        click.echo(f"  {note}", err=True)
+    no_surface = result.count_outcome("no surface")
+    timed_out = result.count_outcome("timeout")
     click.echo(
         f"{n} session{'s' if n != 1 else ''}: {result.count('done')} done, "
         f"{result.count('skipped')} skipped (up to date), {result.n_failed} failed"
+        + (f" ({timed_out} timed out)" if timed_out else "")
         + (
             f" ({known} as before, unchanged: --retry-failed reruns them)"
             if known
             else ""
         )
+        + (f"; {no_surface} with no surface identified" if no_surface else "")
         + f" in {result.seconds:.1f} s; summary: {result.outdir}/index.html",
         err=True,
     )
+    for s in result.sessions:
+        if s.outcome == "no surface":
+            click.echo(
+                f"  no surface: {s.key} (diagnostic report in "
+                f"{result.outdir}/sessions/{s.session_id}/)",
+                err=True,
+            )
     if not result.ok:
         for s in result.sessions:
             if s.status == "failed":

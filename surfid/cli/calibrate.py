@@ -13,13 +13,11 @@ import importlib
 import importlib.util
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import click
 
-from surfid.cli.options import json_opt, overwrite_opt, robot_opt
+from surfid.cli.options import json_opt, overwrite_opt, robot_opt, strict_opt
 
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "workcell": ("surfid.cli.workcell", "workcell"),
@@ -58,28 +56,25 @@ def calibrate() -> None:
     """
 
 
-def read_logs(path: str, robot):
+def read_logs(path: str, robot, *, strict: bool = False):
     """Read every run of a log (the readers' registry picks the format)."""
     from surfid.io import read_log
+    from surfid.io.base import ReadOptions
 
-    return read_log(path, robot)
+    return read_log(path, robot, options=ReadOptions(strict=strict))
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder."""
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``text`` to ``path`` atomically (:func:`surfid._files.atomic_write_text`).
+
+    Raises
+    ------
+    OutputPathError
+        The file cannot be written there (one line naming the path).
+    """
+    from surfid._files import atomic_write_text
+
+    atomic_write_text(path, text)
 
 
 def _pm(value: float, std: float, scale: float, fmt: str) -> str:
@@ -191,9 +186,11 @@ def _report(cal, robot_label: str) -> str:
 @click.option("--cog-tol", type=float, default=2.0, show_default=True,
               help="A COG component with a larger standard error [mm] is not reported.")
 @overwrite_opt
+@strict_opt
 @json_opt
 def payload(log: Path, robot_name: str, output: Path | None, mount: bool, max_speed: float,
-            contact_force: float, cog_tol: float, overwrite: bool, as_json: bool) -> None:
+            contact_force: float, cog_tol: float, overwrite: bool, strict: bool,
+            as_json: bool) -> None:
     """Identify mass, centre of gravity and sensor offsets from free-air samples.
 
     Any log works: quasi-static samples without contact are selected. Prints
@@ -215,13 +212,23 @@ def payload(log: Path, robot_name: str, output: Path | None, mount: bool, max_sp
         raise click.BadParameter("expected a positive speed [deg/s]", param_hint="--max-speed")
     if contact_force <= 0:
         raise click.BadParameter("expected a positive force [N]", param_hint="--contact-force")
-    if output is not None and output.exists() and not overwrite:
-        raise click.ClickException(f"{output}: exists (use --overwrite to replace it)")
+    if output is not None:
+        from surfid._files import check_output_path, guard_outputs, input_paths
+
+        check_output_path(output)
+        guard_outputs([output], input_paths(log, robot_name))
+        if output.exists() and not overwrite:
+            raise click.ClickException(f"{output}: exists (use --overwrite to replace it)")
     model = load_robot_or_fail(robot_name)
-    logs = read_logs(str(log), model)
-    cal = calibrate_payload(model, logs, mount=mount, max_speed=max_speed * DEG,
-                            contact_force=contact_force,
-                            resolution=Resolution(cog=cog_tol * MM))
+    from surfid.errors import SurfidError, name_input
+
+    logs = read_logs(str(log), model, strict=strict)
+    try:
+        cal = calibrate_payload(model, logs, mount=mount, max_speed=max_speed * DEG,
+                                contact_force=contact_force,
+                                resolution=Resolution(cog=cog_tol * MM))
+    except SurfidError as err:  # "only 3 quasi-static samples ...": say in which log
+        raise name_input(err, log) from None
     if as_json:
         d = cal.to_dict()
         d["robot"] = model.name
@@ -230,7 +237,10 @@ def payload(log: Path, robot_name: str, output: Path | None, mount: bool, max_sp
     else:
         click.echo(_report(cal, model.name))
     if output is not None:
-        text = cal.to_toml()  # raises CalibrationError if not determined
+        try:
+            text = cal.to_toml()  # raises CalibrationError if not determined
+        except SurfidError as err:
+            raise name_input(err, log) from None
         write_atomic(output, text)
         if not as_json:
             click.echo(f"wrote {output}")

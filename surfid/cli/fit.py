@@ -18,6 +18,7 @@ from surfid.cli.options import (
     read_options_opt,
     robot_opt,
     seed_opt,
+    strict_opt,
 )
 
 KIND_NAMES = ("plane", "cylinder", "sphere")
@@ -78,6 +79,14 @@ def _summary(result) -> list[str]:
             detail = (f"normal ({', '.join(f'{x:.5f}' for x in s['normal'])})"
                       + ("" if ang is None else f" ± {math.degrees(ang):.3f}°")
                       + f", offset {pm(s['offset_m'], se.get('offset_m'))} mm")
+            flat = s.get("flatness") or {}
+            if flat.get("peak_to_valley_m") is not None:
+                detail += (f"\n    flat to {flat['peak_to_valley_m'] * 1e3:.2f} mm (peak to "
+                           f"valley), RMS {flat['rms_m'] * 1e3:.2f} mm")
+                if flat.get("rejected_kind") and flat.get("rejected_radius_m") is not None:
+                    detail += (f"; curvature rejected: {flat['rejected_kind']} R "
+                               f"{flat['rejected_radius_m']:.2f} m, sagitta "
+                               f"{flat['rejected_sagitta_m'] * 1e3:.2f} mm")
         elif s["kind"] == "cylinder":
             ang = se.get("axis_angle_rad")
             detail = (f"radius {pm(s['radius_m'], se.get('radius_m'))} mm, axis "
@@ -124,34 +133,60 @@ def _summary(result) -> list[str]:
 @click.option("--format", "fmt", default=None, metavar="NAME",
               help="Input format (default: detected from the content).")
 @read_options_opt
+@click.option("--flatness-tolerance", type=click.FloatRange(min=0.0), default=None,
+              metavar="MM",
+              help="Systematic floor [mm]: a cylinder or sphere is identified only when its "
+                   "sagitta over the probed chord clearly exceeds it. Given, it is the "
+                   "floor whatever the chord; 0: statistics only. Default: the robot's "
+                   "accuracy, min(flatness_mm, flatness_relative x chord).")
+@click.option("--max-radius", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              metavar="M",
+              help="Largest radius [m] identified as a cylinder or sphere (larger: a plane). "
+                   "Default: the robot's accuracy.max_radius_mm (none: no limit).")
+@strict_opt
 @click.option("--no-progress", is_flag=True, help="No progress bar on stderr.")
 @click.pass_context
 def fit(ctx: click.Context, input_path: str, outdir: str, robot_name: str,
         kinds: tuple[str, ...], nominal: str | None, seed: int, as_json: bool,
         overwrite: bool, fmt: str | None, skip_bad_lines: bool, time_repair: str,
-        split_runs: bool, no_progress: bool) -> None:
+        split_runs: bool, flatness_tolerance: float | None, max_radius: float | None,
+        strict: bool, no_progress: bool) -> None:
     """Identify the planes, cylinders and spheres probed in INPUT.
 
     INPUT is a lab log in any supported format (read on the fly, with the
     same defect handling as surfid ingest) or a session file. Writes OUTDIR/report.json (SI, schema docs/report.schema.json),
     report.html, surfaces.glb/.ply/.stl, contacts.ply, scene.mcap, cell.toml,
     cell.mod (ABB RAPID) and cell_tf.yaml (ROS 2). Nothing is left in OUTDIR
-    if it fails. The summary printed is in mm and degrees; --json prints
-    report.json instead.
+    (nor any folder created for it) if it fails, and an OUTDIR that is, holds
+    or lies inside an input is refused whatever --overwrite says. The summary
+    printed is in mm and degrees; --json prints report.json instead.
+
+    Exit status: 0 surfaces identified; 1 error (nothing written); 2 usage
+    error; 3 no surface identified: the diagnostic report (report.json,
+    report.html with the force plot and the warnings) is still written.
 
     Example: surfid fit sample_logs/thesis_cylinder.txt -o out/cylinder --nominal cylinder.toml
     """
-    from surfid.errors import FitError
-    from surfid.pipeline import run_fit
+    from surfid.errors import NoSurfaceError
+    from surfid.pipeline import FitOptions, run_fit
 
-    robot = _robot(ctx, robot_name, input_path)
+    from surfid._files import check_output_path, guard_outputs, input_paths
+
+    # before anything is read (run_fit checks again, for its Python callers)
+    check_output_path(outdir, folder=True)
+    guard_outputs([outdir], input_paths(input_path, nominal, robot_name), folder=True)
+    robot = _robot(ctx, robot_name, input_path, strict)
     quiet = bool((ctx.find_root().params or {}).get("quiet"))
     progress = _Progress(enabled=not (no_progress or quiet) and sys.stderr.isatty())
     try:
+        options = FitOptions(
+            flatness_tolerance=None if flatness_tolerance is None else flatness_tolerance * 1e-3,
+            max_radius=max_radius)
         result = run_fit(input_path, outdir, robot=robot, kinds=kinds, nominal=nominal,
                          seed=seed, progress=progress, format=fmt, overwrite=overwrite,
+                         options=options,
                          read_options=make_read_options(skip_bad_lines, time_repair,
-                                                        split_runs))
+                                                        split_runs, strict))
     finally:
         progress.close()
     if as_json:
@@ -160,11 +195,12 @@ def fit(ctx: click.Context, input_path: str, outdir: str, robot_name: str,
         for line in _summary(result):
             click.echo(line)
     if not result.surfaces:
-        raise FitError(f"no surface identified in {input_path}; see {outdir}/report.html "
-                       "for the force plot and the warnings")
+        raise NoSurfaceError(
+            f"{input_path}: no surface identified; the diagnostic report is in {outdir}/ "
+            "(report.html: the force plot and the warnings); exit status 3")
 
 
-def _robot(ctx: click.Context, name: str, input_path: str):
+def _robot(ctx: click.Context, name: str, input_path: str, strict: bool = False):
     """The robot given, or the one stored in a session file when --robot is not given."""
     from click.core import ParameterSource
 
@@ -178,7 +214,7 @@ def _robot(ctx: click.Context, name: str, input_path: str):
                 from surfid.robot import robot_from_toml
                 from surfid.session_file import read_session
 
-                _, meta = read_session(input_path)
+                _, meta = read_session(input_path, strict=strict)
                 if meta.robot_toml:
                     return robot_from_toml(meta.robot_toml, meta.robot_source or meta.robot_name)
         except ImportError:  # pragma: no cover - session support not installed

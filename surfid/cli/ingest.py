@@ -20,6 +20,7 @@ from surfid.cli.options import (
     overwrite_opt,
     read_options_opt,
     robot_opt,
+    strict_opt,
 )
 from surfid.errors import SurfidError
 
@@ -51,6 +52,9 @@ def _stem(path: Path) -> str:
 
 def _plan(inputs: list[Path], output: Path) -> tuple[Path, str | None]:
     """The output directory and, with one input, the output file name."""
+    from surfid._files import check_names, check_output_path
+
+    check_names(output)
     single = (
         len(inputs) == 1 and not output.is_dir() and not str(output).endswith(os.sep)
     )
@@ -60,13 +64,19 @@ def _plan(inputs: list[Path], output: Path) -> tuple[Path, str | None]:
                 f"expected a .mcap file name or a directory, got {str(output)!r}",
                 param_hint="'-o' / '--output'",
             )
+        check_output_path(output)
         return output.parent, output.name
     if output.exists() and not output.is_dir():
         raise click.BadParameter(
             f"expected a directory for several inputs, got the file {str(output)!r}",
             param_hint="'-o' / '--output'",
         )
+    check_output_path(output, folder=True)
     return output, None
+
+
+NOTE_KINDS_SHOWN = ("warning", "repair", "skip", "gap", "split", "invalid")
+"""Kinds of reader notes ``surfid ingest`` prints, one line each (``--quiet``: none)."""
 
 
 @click.command("ingest")
@@ -88,8 +98,13 @@ def _plan(inputs: list[Path], output: Path) -> tuple[Path, str | None]:
 @robot_opt
 @format_opt
 @read_options_opt
+@strict_opt
 @overwrite_opt
+@click.option("-q", "--quiet", is_flag=True,
+              help="Do not print the reader's repair and warning lines (stderr).")
+@click.pass_context
 def ingest(
+    ctx: click.Context,
     logs: tuple[Path, ...],
     output: Path,
     robot_name: str,
@@ -97,32 +112,45 @@ def ingest(
     skip_bad_lines: bool,
     time_repair: str,
     split_runs: bool,
+    strict: bool,
     overwrite: bool,
+    quiet: bool,
 ) -> None:
     """Convert lab logs into canonical session files (ROS 2 MCAP).
 
     One session per input file and run. With one input, OUT is the session
     file; with several, OUT is a directory and each session is named after its
     input (runs get _run1, _run2 ... suffixes). Existing files are kept unless
-    --overwrite is given; if any input fails, nothing is written.
+    --overwrite is given; an output that is or lies inside an input is refused
+    whatever --overwrite says; if any input fails, nothing is written. Each
+    repair, skip, gap and warning of the readers is printed on stderr, one
+    line each (-q: only the summary line per session).
 
     Example: surfid ingest sample_logs/*.txt -o sessions/
     """
+    from surfid._files import (
+        guard_outputs,
+        input_paths,
+        make_parents,
+        output_error,
+        remove_created,
+        temp_path,
+    )
     from surfid.io import read_log
     from surfid.session_file import write_session
 
+    quiet = quiet or bool((ctx.find_root().params or {}).get("quiet"))
     _check_format(fmt)
     inputs = list(logs)
     out_dir, single_name = _plan(inputs, output)
     robot = load_robot_or_fail(robot_name)
-    options = make_read_options(skip_bad_lines, time_repair, split_runs)
-    created_dir = None  # the topmost directory this command creates, removed on failure
-    if not out_dir.exists():
-        created_dir = out_dir
-        while not created_dir.parent.exists():
-            created_dir = created_dir.parent
-    staged: list[tuple[Path, Path, str, Path]] = []  # (tmp, final, summary, input)
+    protected = input_paths(*inputs, robot_name)
+    guard_outputs([output] if single_name else [], protected)
+    options = make_read_options(skip_bad_lines, time_repair, split_runs, strict)
+    created = None  # the topmost folder this command creates, removed on failure
+    staged: list[tuple[Path, Path, str, Path, list]] = []  # (tmp, final, summary, input, notes)
     planned: dict[Path, Path] = {}
+    temps: list[Path] = []  # every temporary name handed out, removed on failure
     try:
         for src in inputs:
             try:
@@ -135,6 +163,7 @@ def ingest(
                 raise SurfidError(f"{src}: no samples to ingest")
             for log in runs:
                 final = _name(out_dir, single_name, src, log.run, len(runs))
+                guard_outputs([final], protected)
                 if final in planned:
                     raise SurfidError(
                         f"{src}: output {final} would also be written for "
@@ -146,27 +175,39 @@ def ingest(
                         f"{final}: exists; pass --overwrite to replace it"
                     )
                 planned[final] = src
-                out_dir.mkdir(parents=True, exist_ok=True)
-                tmp = final.with_name(f".{final.name}.ingest-{os.getpid()}.tmp")
+                if created is None and not out_dir.exists():
+                    created = make_parents(out_dir / "x")
+                tmp = temp_path(final, ".ingest")
+                temps.append(tmp)
                 try:
                     write_session(log, tmp, robot, options=options,
                                   extra_topics=contact_topic(log, robot))
-                except (OSError, ValueError) as err:
+                except SurfidError:
+                    raise
+                except OSError as err:
+                    raise output_error(err, final) from err
+                except ValueError as err:
                     raise SurfidError(f"{src}: cannot write {final}: {err}") from err
-                staged.append((tmp, final, _brief(log), src))
-        for _, final, _, _ in staged:
+                notes = [n for n in log.notes if n.kind in NOTE_KINDS_SHOWN]
+                staged.append((tmp, final, _brief(log), src, notes))
+        for _, final, _, _, _ in staged:
             if final.exists() and not overwrite:
                 raise SurfidError(f"{final}: exists; pass --overwrite to replace it")
-        for tmp, final, _, _ in staged:
-            os.replace(tmp, final)
+        for tmp, final, _, _, _ in staged:
+            try:
+                os.replace(tmp, final)
+            except OSError as err:
+                raise output_error(err, final) from err
     except BaseException:
-        for tmp, _, _, _ in staged:
+        for tmp in temps:
             tmp.unlink(missing_ok=True)
-        if created_dir is not None:
-            _remove_empty_dirs(created_dir)
+        remove_created(created)
         raise
-    for _, final, brief, src in staged:
+    for _, final, brief, src, notes in staged:
         click.echo(f"{src} -> {final}: {brief}")
+        if not quiet:
+            for n in notes:
+                click.echo(f"  {n.kind}: {n.message}", err=True)
 
 
 def _name(out_dir: Path, single: str | None, src: Path, run: int, n_runs: int) -> Path:
@@ -177,14 +218,6 @@ def _name(out_dir: Path, single: str | None, src: Path, run: int, n_runs: int) -
     if n_runs > 1:
         base += f"_run{run + 1}"
     return out_dir / f"{base}{suffix}"
-
-
-def _remove_empty_dirs(top: Path) -> None:
-    for d in sorted((p for p in [top, *top.rglob("*")] if p.is_dir()), reverse=True):
-        try:
-            d.rmdir()
-        except OSError:
-            pass
 
 
 def _brief(log) -> str:
@@ -212,27 +245,34 @@ def _brief(log) -> str:
 )
 @robot_opt
 @format_opt
+@strict_opt
 @json_opt
-def info(path: Path, robot_name: str, fmt: str | None, as_json: bool) -> None:
+def info(path: Path, robot_name: str, fmt: str | None, strict: bool, as_json: bool) -> None:
     """Summarise a session file or a lab log.
 
     Duration, sample rate, gaps, joint ranges, force and moment ranges,
-    invalid samples and the provenance notes of every run. Human output uses
+    invalid samples and the provenance notes of every run, with a warning
+    for every stuck, clipped or frozen channel (which fit refuses). Human output uses
     degrees, N and N·m; --json gives SI (rad, s, N, N·m).
 
     Example: surfid info sessions/circle150.mcap --json
     """
-    from surfid.io import detect_format, read_log
+    from surfid.io import check_input, detect_format, read_log
 
     _check_format(fmt)
     robot = load_robot_or_fail(robot_name)
+    check_input(path)  # a named pipe or a device would block: refused unopened
     name = fmt or detect_format(path)
     session: dict[str, Any] | None = None
     if name == "session":
         from surfid.session_file import read_session
 
-        log, meta = read_session(path)
-        runs = [log]
+        from surfid.io.base import ReadOptions
+        from surfid.io.runs import check_time, revalidate
+
+        log, meta = read_session(path, strict=strict)
+        log = check_time(log, ReadOptions(), str(path))  # as every reader checks
+        runs = [revalidate(log, robot, str(path))]
         session = {
             "format_version": meta.format_version,
             "surfid_version": meta.surfid_version,
@@ -242,9 +282,15 @@ def info(path: Path, robot_name: str, fmt: str | None, as_json: bool) -> None:
             "topics": dict(meta.topics),
             "reader_options": dict(meta.reader_options),
             "fast_read": meta.fast_path,
+            "recovery": meta.recovery or None,
         }
     else:
-        runs = read_log(path, robot, format=name)
+        from surfid.io.base import ReadOptions
+
+        runs = read_log(path, robot, format=name, options=ReadOptions(strict=strict))
+    from surfid.io.faults import fault_notes
+
+    runs = [log.with_notes(*fault_notes(log, robot)) for log in runs]  # warnings only
     report = {
         "path": str(path),
         "format": name,

@@ -40,12 +40,19 @@ def read_options_opt(func):
     return func
 
 
-def make_read_options(skip_bad_lines: bool, time_repair: str, split_runs: bool):
-    """``ReadOptions`` from the values of :func:`read_options_opt`."""
+strict_opt = click.option(
+    "--strict", is_flag=True,
+    help="Refuse an MCAP file cut short (no summary or footer) instead of recovering "
+         "its complete messages with a warning.")
+
+
+def make_read_options(skip_bad_lines: bool, time_repair: str, split_runs: bool,
+                      strict: bool = False):
+    """``ReadOptions`` from the values of :func:`read_options_opt` and ``--strict``."""
     from surfid.io.base import ReadOptions
 
     return ReadOptions(skip_bad_lines=skip_bad_lines, time_repair=time_repair,  # type: ignore[arg-type]
-                       split_runs=split_runs)
+                       split_runs=split_runs, strict=strict)
 
 
 def parse_floats(value: str, n: int, name: str) -> list[float]:

@@ -3,7 +3,8 @@
 ``surfid simulate --scene ... -o LOG`` runs a probing session;
 ``surfid simulate payload-sweep -o LOG`` the thesis' q5 sweep. Both write
 LOG in a lab format and ``LOG.truth.json`` next to it, each atomically
-(temporary file, then rename); nothing is written if the simulation fails.
+(temporary file, then rename); nothing is written if the simulation fails, and
+an output that is one of the inputs (scene, trajectory, robot file) is refused.
 numpy and the simulator are imported inside the command bodies.
 """
 
@@ -36,7 +37,11 @@ def truth_path(output: Path) -> Path:
     return output.with_name(output.name + ".truth.json")
 
 
-def _check_outputs(output: Path, overwrite: bool) -> None:
+def _check_outputs(output: Path, overwrite: bool, inputs: tuple = ()) -> None:
+    from surfid._files import check_output_path, guard_outputs, input_paths
+
+    check_output_path(output)
+    guard_outputs([output, truth_path(output)], input_paths(*inputs))
     for p in (output, truth_path(output)):
         if p.exists() and not overwrite:
             raise click.ClickException(f"{p}: exists (use --overwrite to replace it)")
@@ -47,24 +52,33 @@ def _check_outputs(output: Path, overwrite: bool) -> None:
 def write_result(result, output: Path, robot, fmt: str) -> None:
     """Write the log in ``fmt`` and the truth next to it (each atomically).
 
-    The log is written first to a temporary name and renamed only after the
-    truth has been written, so a reader never sees a log without its truth.
+    Both are written under temporary names first; the truth is renamed into
+    place just before the log, so a failure leaves neither file half-written
+    and a reader never sees a log without its truth.
     """
     import os
 
+    from surfid._files import output_error, temp_path
     from surfid.io import write_log
 
-    tmp = output.with_name(f".{output.name}.partial{output.suffix}")
+    tmp = Path(str(temp_path(output, ".partial")) + output.suffix)
+    truth = truth_path(output)
+    truth_tmp = temp_path(truth)
     try:
         kwargs = {}
         if fmt == "plog":
             kwargs = {"force_t": result.force_t, "force_raw": result.force_wrench}
         write_log(result.log, tmp, robot, format=fmt, **kwargs)
-        result.write_truth(truth_path(output))
-        os.replace(tmp, output)
+        result.write_truth(truth_tmp)
+        try:
+            os.replace(truth_tmp, truth)
+            os.replace(tmp, output)
+        except OSError as err:
+            raise output_error(err, output) from err
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        for p in (tmp, truth_tmp):
+            if p.exists():
+                p.unlink()
 
 
 def _echo_summary(result, output: Path, fmt: str) -> None:
@@ -131,7 +145,7 @@ def simulate(ctx: click.Context, scene: str | None, trajectory: str | None,
     if noise is not None and noise < 0:
         raise click.BadParameter("expected a non-negative force [N]", param_hint="--noise")
     fmt = _format_for(output, fmt)
-    _check_outputs(output, overwrite)
+    _check_outputs(output, overwrite, (scene, trajectory, robot_name))
 
     from surfid.cli.options import load_robot_or_fail
     from surfid.sim import SensorNoise, load_scene, simulate_probing
@@ -180,7 +194,7 @@ def payload_sweep(dwell: float, move_time: float, fmt: str | None, seed: int, ro
         raise click.BadParameter("expected positive times [s]",
                                  param_hint="--dwell/--move-time")
     fmt = _format_for(output, fmt)
-    _check_outputs(output, overwrite)
+    _check_outputs(output, overwrite, (robot_name,))
 
     from surfid.cli.options import load_robot_or_fail
     from surfid.sim import simulate_payload_sweep

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import click
@@ -18,27 +16,12 @@ from surfid.cli.options import json_opt, overwrite_opt, robot_opt, seed_opt
 
 
 def _write_atomic(path: Path, text: str, overwrite: bool) -> None:
+    from surfid._files import atomic_write_text
     from surfid.errors import SurfidError
 
     if path.exists() and not overwrite:
         raise SurfidError(f"{path}: exists (use --overwrite to replace it)")
-    folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    atomic_write_text(path, text)
 
 
 def _is_report(path: Path) -> bool:
@@ -128,9 +111,16 @@ def workcell(inputs: tuple[str, ...], output: str, robot_name: str, kinds: str,
     if not kind_list or any(k not in KIND_NAMES for k in kind_list):
         raise click.BadParameter(f"expected a subset of {','.join(KIND_NAMES)}, got {kinds!r}",
                                  param_hint="--kinds")
+    from surfid._files import check_output_path, guard_outputs, input_paths
+
     out = Path(output)
-    for p in (out, Path(rapid) if rapid else None, Path(ros2) if ros2 else None):
-        if p is not None and p.exists() and not overwrite:
+    targets = [p for p in (out, Path(rapid) if rapid else None, Path(ros2) if ros2 else None)
+               if p is not None]
+    for p in targets:
+        check_output_path(p)
+    guard_outputs(targets, input_paths(*inputs, nominal, robot_name))
+    for p in targets:
+        if p.exists() and not overwrite:
             raise SurfidError(f"{p}: exists (use --overwrite to replace it)")
     robot = load_robot(robot_name)
     notes: list[str] = []
@@ -166,18 +156,20 @@ def workcell(inputs: tuple[str, ...], output: str, robot_name: str, kinds: str,
     if not frames:
         raise SurfidError("no surface identified in " + ", ".join(inputs))
     sources = [str(Path(i)) for i in inputs]
-    _write_atomic(out, cell_toml(frames, robot=robot.name, payload=payload, sources=sources,
-                                 comments=notes), overwrite)
+    texts = {out: cell_toml(frames, robot=robot.name, payload=payload, sources=sources,
+                            comments=notes)}
     if rapid:
         pd = dict(payload or {})
         if pd:
             pd["sensor2flange"] = robot.sensor.sensor2flange().tolist()
         module = Path(rapid).stem
-        _write_atomic(Path(rapid), rapid_module(frames, payload=pd or None, sources=sources,
-                                                module_name=module), overwrite)
+        texts[Path(rapid)] = rapid_module(frames, payload=pd or None, sources=sources,
+                                          module_name=module)
     if ros2:
-        text = (ros2_launch_py(frames) if ros2.endswith(".py") else ros2_static_yaml(frames))
-        _write_atomic(Path(ros2), text, overwrite)
+        texts[Path(ros2)] = (ros2_launch_py(frames) if ros2.endswith(".py")
+                             else ros2_static_yaml(frames))
+    for path, text in texts.items():  # every text is made before the first file is written
+        _write_atomic(path, text, overwrite)
     if as_json:
         click.echo(json.dumps({"frames": [f.to_dict() | {"source": f.source} for f in frames],
                                "notes": notes, "output": str(out)}, indent=2))

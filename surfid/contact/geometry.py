@@ -77,6 +77,12 @@ DEFAULT_MAX_TURN_RATE = math.radians(2.0)
 the tool axis as the normal (the controller is still reorienting the tool;
 the thesis' reorientation turns it by up to 45° in a few seconds)."""
 
+LEANING_WEIGHT = 0.0
+"""Weight factor of moving samples whose velocity leans out of the tangent plane
+by more than ``max_disagreement`` from the run's median lean (the lift-off
+ramps and the settling after touch-downs, :func:`_remove_friction`): zero,
+they are left out of the fit."""
+
 _TINY_FORCE = 1e-6  # [N] below this the force direction is undefined
 _TINY_SPEED = 1e-9  # [m/s] below this the sliding direction is undefined
 
@@ -138,6 +144,10 @@ class ContactGeometry:
         Settings used.
     tip_radius : float
         Radius of the tip ball [m].
+    friction : ndarray, shape (n,)
+        Coulomb friction coefficient the force normal was corrected with
+        (estimated per run, :func:`_remove_friction`); NaN where no friction
+        was removed.
     """
 
     centers_base: NDArray[np.float64]
@@ -156,11 +166,14 @@ class ContactGeometry:
     compensate_spring: bool
     remove_friction: bool
     tip_radius: float
+    friction: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
+        if self.friction is None:
+            object.__setattr__(self, "friction", np.full(np.shape(self.weights)[0], np.nan))
         for name in ("centers_base", "points_base", "normals_base", "normals_tool",
                      "normals_force", "velocity_base", "force_base", "normal_force",
-                     "compression", "angle", "weights"):
+                     "compression", "angle", "weights", "friction"):
             object.__setattr__(self, name, _readonly(np.asarray(getattr(self, name), float)))
         object.__setattr__(self, "use_force", _readonly(np.asarray(self.use_force, bool)))
         n = self.weights.shape[0]
@@ -212,8 +225,8 @@ class ContactGeometry:
         Keys: ``n_weighted``, ``fraction_force`` (of them using the force
         estimate), ``angle_median_rad``, ``angle_p95_rad``, ``angle_max_rad``,
         ``angle_mean_rad`` (weighted mean) of the tool/force disagreement,
-        ``compression_median_m``, ``compression_max_m`` and
-        ``speed_median_m_s``. Statistics are None when no sample is weighted.
+        ``compression_median_m``, ``compression_max_m``, ``speed_median_m_s``
+        and ``friction_median`` (the friction coefficient removed). Statistics are None when no sample is weighted.
         """
         w = self.weights > 0
         keep = w & np.isfinite(self.angle)
@@ -237,6 +250,8 @@ class ContactGeometry:
         out["compression_median_m"] = float(np.median(c)) if c.size else None
         out["compression_max_m"] = float(c.max()) if c.size else None
         out["speed_median_m_s"] = float(np.median(s)) if s.size else None
+        mu = self.friction[w & np.isfinite(self.friction)]
+        out["friction_median"] = float(np.median(mu)) if mu.size else None
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -538,13 +553,16 @@ def contact_geometry(
     # normal, so a sliding velocity leans by as much from the plane normal to
     # the force; max_disagreement bounds that tilt, as below)
     sliding = (s >= speed_scale) & (along <= s * math.tan(max_disagreement))
+    friction = np.full(n, np.nan)
+    leaning = np.zeros(n, bool)
     if remove_friction:
         # friction acts along the sliding direction (the smoothed velocity,
         # tangent to the surface). When sticking that direction is unknown and
         # the raw force, inside the friction cone, is kept: removing a force
         # component along a noise direction gave normals 20-70° off.
-        u = np.nan_to_num(_normalize(velocity, _TINY_SPEED)) * sliding[:, None]
-        corrected = force_base - _rowdot(force_base, u)[:, None] * u
+        u_all = np.nan_to_num(_normalize(velocity, _TINY_SPEED))
+        corrected, friction, sliding, leaning = _remove_friction(
+            force_base, u_all, s >= speed_scale, max_disagreement)
     normals_force = _normalize(corrected, _TINY_FORCE)
     angle = np.arccos(np.clip(_rowdot(normals_tool, normals_force), -1.0, 1.0))
     # the tool axis is no normal while the controller is still turning it
@@ -576,6 +594,12 @@ def contact_geometry(
 
     w_speed = s**2 / (s**2 + speed_scale**2)
     weights = w_force * np.where(use_force & remove_friction, w_speed, 1.0)
+    # the lift-off ramp and the settling after a touch-down: the ball-centre
+    # velocity leans far out of the tangent plane there because the tool moves
+    # fast along the force and the compression's estimate does not follow it;
+    # their points and normals carried a systematic error (0.3 mm outwards,
+    # 1-2° towards the path's inside on a spiral), which bent a small cap
+    weights = np.where(leaning, weights * LEANING_WEIGHT, weights)
     allowed &= np.isfinite(points).all(axis=1) & np.isfinite(normals).all(axis=1)
     weights = np.where(allowed, weights, 0.0)
 
@@ -585,8 +609,95 @@ def contact_geometry(
         force_base=force_base, normal_force=normal_force, compression=compression,
         angle=angle, use_force=use_force, weights=weights, estimator=estimator,
         compensate_spring=bool(compensate_spring), remove_friction=bool(remove_friction),
-        tip_radius=float(tool.tip_radius),
+        tip_radius=float(tool.tip_radius), friction=friction,
     )
+
+
+def _remove_friction(force, u, moving, max_lean=DEFAULT_MAX_DISAGREEMENT):
+    """Friction-free force direction: the force turned by the friction angle towards the motion.
+
+    The contact force is ``F = Fn (n - mu s)``, ``s`` the unit sliding
+    direction, tangent to the surface. Removing ``F``'s component along the
+    measured velocity direction ``u`` is exact only if ``u`` lies in the
+    tangent plane: a velocity leaning out of it by ``eta`` tilts the result
+    by ``eta`` along the path, and the velocity carries the spring
+    compression's noise (1 N is 2.9 mm; its 1 Hz derivative leans a 10 mm/s
+    velocity by 3-4° RMS, correlated over a second), which made that
+    component of the force normals 2-3 times noisier than the force noise
+    alone. Coulomb's ``mu`` is a property of the contact, so it is estimated
+    once for the run (the tangent of the median angle between the force and
+    the plane across the velocity, over the moving samples, whose lean errors
+    average out; clipped at 0), and each sample's
+    force direction is turned by ``atan(mu)`` towards ``u`` within the plane
+    of ``F`` and ``u``. That plane contains the normal and the sliding
+    direction whatever ``u``'s lean, so the lean no longer enters. One value
+    per run, not per contact: a median over one contact (10 s, about ten
+    independent lean errors) was 0.005-0.01 off, which turns that contact's
+    normals by 0.3-0.6° along its path.
+
+    Parameters
+    ----------
+    force : ndarray, shape (n, 3)
+        Contact force [N], base axes.
+    u : ndarray, shape (n, 3)
+        Unit velocity directions.
+    moving : ndarray of bool, shape (n,)
+        Samples fast enough across the force to slide.
+    max_lean : float
+        [rad]. The friction coefficient is the median over the moving samples
+        whose velocity leans out of the plane across the force by no more
+        than this from the median lean (the friction angle): a cut symmetric
+        about the friction angle (one symmetric about the plane across the
+        force cut the leans on one side only and biased the median). Every
+        moving sample is then corrected, also where the velocity leans far
+        out of the tangent plane (the lift-off, the settling after a
+        touch-down): the turn is within the plane of the force and the
+        velocity, which still holds the normal and the sliding direction, and
+        when the velocity runs nearly along the force it can be off by no
+        more than the friction angle itself. Removing the force along such a
+        velocity left only the friction (normals 30-70° off); falling back to
+        the tool axis there gave normals 8-9° off (the tool leans by the
+        friction angle and lags), on a tenth of the points of a spiral with a
+        lift-off every 10 s, which moved a small cap's radius by millimetres.
+
+    Returns
+    -------
+    corrected : ndarray, shape (n, 3)
+        Forces turned by the friction angle (unchanged where not sliding).
+    friction : ndarray, shape (n,)
+        Friction coefficient used (NaN where not sliding).
+    sliding : ndarray of bool, shape (n,)
+        Samples corrected.
+    leaning : ndarray of bool, shape (n,)
+        Moving samples outside the lean cut (lift-off ramps, settling).
+    """
+    corrected = np.array(force, dtype=np.float64)
+    friction = np.full(force.shape[0], np.nan)
+    fu = _rowdot(force, u)
+    rest = np.linalg.norm(force - fu[:, None] * u, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lean = np.arctan2(-fu, rest)  # atan(mu) minus the velocity's lean
+    est = np.asarray(moving, bool) & np.isfinite(lean) & (rest > _TINY_FORCE)
+    if not np.any(est):
+        return corrected, friction, est, np.zeros_like(est)
+    mid = float(np.median(lean[est]))
+    near = est & (np.abs(lean - mid) <= max_lean)
+    if not np.any(near):
+        return corrected, friction, near, np.zeros_like(near)
+    mu0 = math.tan(float(np.median(lean[near])))
+    good = est
+    mu = np.full(force.shape[0], max(mu0, 0.0))
+    fmag = np.linalg.norm(force, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fhat = force / fmag[:, None]
+        perp = u - _rowdot(u, fhat)[:, None] * fhat
+        perp = perp / np.linalg.norm(perp, axis=1, keepdims=True)
+    alpha = np.arctan(mu)
+    turned = fmag[:, None] * (np.cos(alpha)[:, None] * fhat + np.sin(alpha)[:, None] * perp)
+    ok = good & np.isfinite(turned).all(axis=1)
+    corrected[ok] = turned[ok]
+    friction[ok] = mu[ok]
+    return corrected, friction, ok, est & ~near
 
 
 def _mask(mask: ArrayLike, n: int) -> NDArray[np.bool_]:

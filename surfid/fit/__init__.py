@@ -17,20 +17,24 @@ from .local import (
 )
 from .ransac import RansacResult, ransac
 from .refine import refine
-from .result import SurfaceFit, classify, parameter_penalty, robust_bic
+from .result import Flatness, SurfaceFit, classify, parameter_penalty, robust_bic
 from .select import (
+    ExtractionNote,
     extract_surfaces,
     fit_cylinder,
     fit_plane,
     fit_sphere,
     fit_surface,
     select_model,
+    systematic_floor,
 )
 
 __all__ = [
     "PARAM_GROUPS",
     "PARAM_NAMES",
     "CramerRaoBound",
+    "ExtractionNote",
+    "Flatness",
     "RansacResult",
     "SurfaceFit",
     "classify",
@@ -49,4 +53,5 @@ __all__ = [
     "refine",
     "robust_bic",
     "select_model",
+    "systematic_floor",
 ]

@@ -216,7 +216,8 @@ def cost_terms(
 ) -> tuple[float, float]:
     """``Σ w d²`` [m²] and ``Σ w |n_obs - n_model|²`` for unit normals."""
     d, cos = residuals(model, x, n)
-    s_n = 0.0 if cos is None else float(np.sum(w * (2.0 - 2.0 * cos)))
+    # 2 - 2 cos >= 0: a cosine rounded above 1 must not give a negative sum
+    s_n = 0.0 if cos is None else float(np.sum(w * np.maximum(2.0 - 2.0 * cos, 0.0)))
     return float(np.sum(w * d * d)), s_n
 
 
@@ -262,8 +263,11 @@ def normal_equations(
         r_t = -nl[:, 0] * h2 + nl[:, 1] * h1
         g_n = _gvec(jt, r_t, w)
         g_n[:2] += _gvec(je, nl[:, 2], w)
-        cos = nl[:, 0] * h1 + nl[:, 1] * h2
-        s_n = float(np.sum(w * (2.0 - 2.0 * cos)))
+        # |n_obs - n_model|² summed from its components, not as 2 - 2 cos:
+        # on exact data 2 - 2 cos is round-off, often negative, and a negative
+        # residual variance left the whole covariance undetermined
+        s_n = float(np.sum(w * ((nl[:, 0] - h1) ** 2 + (nl[:, 1] - h2) ** 2
+                                + nl[:, 2] ** 2)))
         return _assemble(jd, h - model.radius, w, h_n, g_n, s_n)
     g = np.sqrt(u * u + v * v + z * z)
     gh = np.stack([u, v, z]) / g  # (3, n) unit directions
@@ -281,7 +285,8 @@ def normal_equations(
     # J_nᵀ r_n per point: (n_obs - cos ĝ) / g
     g_n = np.zeros(4)
     g_n[:3] = np.einsum("in,n->i", nt - cos * gh, w / g)
-    s_n = float(np.sum(w * (2.0 - 2.0 * cos)))
+    # |n_obs - n_model|² from its components (see the cylinder above)
+    s_n = float(np.sum(w * np.sum((nt - gh) ** 2, axis=0)))
     return _assemble(jd, g - model.radius, w, h_n, g_n, s_n)
 
 
@@ -324,7 +329,7 @@ def plane_equations(frame: NDArray[np.float64], m: PlaneMoments) -> NormalEquati
     g_d = np.array([a[0, 2], a[1, 2], -mu[2]])
     g_n = -np.array([nsum[0], nsum[1], 0.0])
     return NormalEquations(
-        float(a[2, 2]), float(2.0 * sw - 2.0 * nsum[2]), h_d, h_n, g_d, g_n
+        float(a[2, 2]), max(float(2.0 * sw - 2.0 * nsum[2]), 0.0), h_d, h_n, g_d, g_n
     )
 
 
@@ -333,7 +338,8 @@ def plane_cost(model: Plane, m: PlaneMoments) -> tuple[float, float]:
     nn = model.normal
     mean_d = float(nn @ m.centroid) - model.offset
     s_d = float(nn @ m.scatter @ nn) + m.sw * mean_d * mean_d
-    return s_d, float(2.0 * m.sw - 2.0 * (nn @ m.normal_sum))
+    # clipped: on exact normals the difference is round-off and may be < 0
+    return s_d, max(float(2.0 * m.sw - 2.0 * (nn @ m.normal_sum)), 0.0)
 
 
 def _plane_normal_equations(

@@ -105,7 +105,9 @@ def offset_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force
             dn[~use_force] = 0.0
             # an offset +delta on Fz_S lowers the normal force -Fz by delta: less
             # compression, the ball centre further along +z_S (into the surface)
-            dp = (delta * sel * rot[:, c, 2] / k)[:, None] * rot[:, :, 2] - tip * dn
+            # (the offset's component along z_S is delta on axis c = z only)
+            push = rot[:, :, 2] if c == 2 else np.zeros_like(rot[:, :, 2])
+            dp = (delta * sel / k)[:, None] * push - tip * dn
             try:
                 th = solve(x + dp, n + dn)
             except FitError:
@@ -169,7 +171,7 @@ def robust_cost(model, x, n, w, sd: float, sn: float, td: float, ta: float,
     inl = (np.abs(d) <= td) & (cos >= math.cos(ta))
     if claim is not None:
         inl &= claim
-    chi = d * d / sd**2 + (2.0 - 2.0 * cos) / sn**2
+    chi = d * d / sd**2 + np.maximum(2.0 - 2.0 * cos, 0.0) / sn**2
     return float(np.sum(w * np.where(inl, chi, threshold_cost(sd, sn, td, ta))))
 
 
@@ -194,9 +196,12 @@ FIT_PARAMS = {"plane": 3, "sphere": 4, "cylinder": 5}
 
 
 CURVATURE_SIGMA = 5.0
-"""A cylinder or sphere is kept over a plane only if its curvature 1/R differs from
-zero by more than this many standard errors, i.e. R > 5 stderr(R) (with the
-stderr corrected for correlated residuals and the sensor offset). Five, not
+"""A cylinder or sphere is kept over a plane only if its sagitta over the probed
+chord exceeds the systematic floor (:func:`surfid.fit.select.systematic_floor`,
+from the robot description's ``[accuracy]``) by more than this many standard
+errors of the sagitta (:func:`surfid.fit.select.curvature_beyond_floor`; with a
+zero floor: R > 5 stderr(R)), the stderr corrected for correlated residuals and
+the sensor offset; a sphere over a cylinder likewise along the axis. Five, not
 three: what the uncertainty model leaves out (controller lag, filter edges, the
 offset's interpolation between knots) bows a probed board by a few tenths of a
 millimetre, and at 3 standard errors a 100 mm raster on a flat board came out
@@ -219,8 +224,10 @@ def reselect_models(fits, points, normals, weights, point_time, point_run, kinds
     surface, when planes are requested) so is a split into planes
     (:func:`surfid.fit.extract_surfaces`); each is scored as
     ``chi2 / tau + k ln(n / tau)`` with common noise levels and the lowest
-    wins; a curved winner must also have a significant curvature
-    (:data:`CURVATURE_SIGMA`), else the plane is kept.
+    wins; a curved winner must also curve clearly beyond the systematic floor
+    (:data:`CURVATURE_SIGMA`, ``opts.flatness_tolerance``,
+    ``opts.flatness_relative``, ``opts.max_radius``), else the simpler kind is
+    kept (a plane with its flatness and the curvature it rejected).
     """
     import dataclasses
 
@@ -279,22 +286,22 @@ def reselect_models(fits, points, normals, weights, point_time, point_run, kinds
             scores.append(chi2 / tau + k_params * math.log(max(sw / tau, 1.0)))
         order = np.argsort(scores)
         best = cands[int(order[0])]
-        plane = next((g for g in cands if len(g) == 1 and g[0].kind == "plane"), None)
-        if len(best) == 1 and best[0].kind != "plane" and plane is not None:
-            # curvature 1/R significant only if R / stderr(R) > CURVATURE_SIGMA
-            se_r = float(best[0].stderr.get("radius", math.inf)) * math.sqrt(tau)
-            if extras is not None:  # and the sensor-offset uncertainty
-                se_r = math.hypot(se_r, offset_radius_stderr(best[0], idx, x, n, w, extras,
-                                                            opts))
-            if not best[0].model.radius > CURVATURE_SIGMA * se_r:
-                best = plane
-        if len(best) == 1 and best[0].kind == f.kind:
+        reason = None
+        if len(best) == 1 and best[0].kind != "plane":
+            best, reason = _floor_test(best[0], f, cands, idx, x, n, w, tau, extras, opts,
+                                       kinds)
+        if len(best) == 1 and best[0].kind == f.kind and reason is None:
             out.append(f)
             continue
+        if reason is None and len(best) == 1 and best[0].kind == "plane":
+            best = [_plane_rejecting(best[0], f, x, opts)]
         for part in best:
             full = np.zeros(points.shape[0], bool)
             full[idx[np.asarray(part.inliers, bool)]] = True
             out.append(dataclasses.replace(part, inliers=full, n_inliers=int(full.sum())))
+        if reason is not None:
+            col.add("info", "fit", f"surface {i}: {reason}", count=idx.size)
+            continue
         what = (f"a {best[0].kind}" if len(best) == 1
                 else f"{len(best)} planes (meeting at edges)")
         col.add("info", "fit", f"surface {i}: {what} explain(s) its {idx.size} points better "
@@ -302,6 +309,126 @@ def reselect_models(fits, points, normals, weights, point_time, point_run, kinds
                 f"accounted for (effective sample size n / {tau:.0f}); kept instead",
                 count=idx.size)
     return out
+
+
+def _plane_rejecting(plane, curved, x, opts):
+    """A plane (inliers over x) with its flatness and the curved fit it replaced."""
+    from surfid.fit.select import (
+        sagitta,
+        systematic_floor,
+        with_flatness,
+    )
+
+    s_c, chord = sagitta(curved)
+    rel = getattr(opts, "flatness_relative", None)
+    floor = systematic_floor(chord, getattr(opts, "flatness_tolerance", None),
+                             None if rel is None else float(rel))
+    return with_flatness(plane, x, rejected_kind=curved.kind,
+                         rejected_radius=float(curved.model.radius), rejected_sagitta=s_c,
+                         floor=floor)
+
+
+def _floor_test(best, f, cands, idx, x, n, w, tau, extras, opts, kinds):
+    """The curvature test of :func:`reselect_models` for a curved winner ``best``.
+
+    A sphere must curve along the cylinder candidate's axis, and a cylinder or
+    sphere across its probed chord, by more than the systematic floor plus
+    :data:`CURVATURE_SIGMA` standard errors of the sagitta
+    (:func:`surfid.fit.select.curvature_beyond_floor`, with the radius' stderr
+    corrected for the correlation and the sensor offset), with ``R <=
+    max_radius``; otherwise the simpler kind, refitted on the same points with
+    the thresholds widened by the curvature given up, is kept, unless its
+    inliers span far more than that floor from peak to valley
+    (:func:`surfid.fit.select._replacement_fits`: a cut through a curved
+    surface, not a bow absorbed), when the curved winner stands. Returns the
+    group and a sentence for the report (None when the winner stands or won
+    on the score alone).
+    """
+    import dataclasses
+
+    from surfid.fit.select import (
+        _axial_sagitta,
+        _plane_through,
+        _refit_as,
+        _replacement_fits,
+        curvature_beyond_floor,
+        sagitta,
+        systematic_floor,
+        with_flatness,
+    )
+
+    td, ta = opts.distance_threshold, opts.angle_threshold
+    tol = getattr(opts, "flatness_tolerance", None)
+    rel = getattr(opts, "flatness_relative", None)
+    rel = None if rel is None else float(rel)
+    r_max = getattr(opts, "max_radius", None)
+    r_max = math.inf if r_max is None else float(r_max)
+
+    def on_x(g):  # the fit with its inlier mask over x (f's own mask is over all points)
+        m = np.asarray(g.inliers, bool)
+        if m.size != x.shape[0]:
+            m = m[idx]
+        return dataclasses.replace(g, inliers=m, n_inliers=int(m.sum()))
+
+    def se_radius(g):
+        se = float(g.stderr.get("radius", math.inf)) * math.sqrt(tau)
+        if extras is not None:  # and the sensor-offset uncertainty
+            se = math.hypot(se, offset_radius_stderr(g, idx, x, n, w, extras, opts))
+        return se
+
+    def single(kind):
+        return next((g[0] for g in cands if len(g) == 1 and g[0].kind == kind), None)
+
+    b = on_x(best)
+    group, reason = [best], None
+    cyl = single("cylinder")
+    if b.kind == "sphere" and cyl is not None:
+        s_ax, length = _axial_sagitta(b, cyl.model, x)
+        radius = float(b.model.radius)
+        floor = systematic_floor(length, tol, rel)
+        if not (radius <= r_max and curvature_beyond_floor(s_ax, radius, se_radius(b), floor,
+                                                           CURVATURE_SIGMA)):
+            if cyl is f:  # the cylinder chosen first stands (if it passes the test below)
+                b, group = on_x(f), [f]
+            else:
+                half = math.asin(min(0.5 * length / radius, 1.0))
+                cand = _refit_as(b, cyl.model, x, n, w, td, ta, s_ax, half)
+                if cand is not None and _replacement_fits(
+                        cand, x, td, floor, s_ax, radius, se_radius(b),
+                        CURVATURE_SIGMA):
+                    reason = (f"the sphere (R {radius * 1e3:.1f} mm) curves along the axis "
+                              f"by {s_ax * 1e3:.2f} mm over {length * 1e3:.0f} mm, not "
+                              f"clearly more than the systematic floor {floor * 1e3:.2f} mm: "
+                              "a cylinder")
+                    b, group = cand, [cand]
+    if b.kind != "plane" and "plane" in kinds:
+        s_c, chord = sagitta(b)
+        radius = float(b.model.radius)
+        floor = systematic_floor(chord, tol, rel)
+        se = se_radius(b)
+        if not (radius <= r_max and curvature_beyond_floor(s_c, radius, se, floor,
+                                                           CURVATURE_SIGMA)):
+            plane = single("plane")
+            start = plane.model if plane is not None else _plane_through(b, x, n)
+            half = math.asin(min(0.5 * chord / radius, 1.0))
+            cand = _refit_as(b, start, x, n, w, td, ta, s_c, half)
+            if cand is None and plane is not None:
+                cand = on_x(plane)
+            if cand is not None and not _replacement_fits(
+                    cand, x, td, floor, s_c, radius, se, CURVATURE_SIGMA):
+                cand = None  # no bow within the floor: a cut through the curve
+            if cand is not None:
+                cand = with_flatness(cand, x, rejected_kind=b.kind, rejected_radius=radius,
+                                      rejected_sagitta=s_c, floor=floor)
+                flat = cand.flatness
+                reason = (f"the {b.kind}'s curvature (R {radius * 1e3:.0f} mm ± "
+                          f"{se * 1e3:.0f} mm, sagitta {s_c * 1e3:.2f} mm over "
+                          f"{chord * 1e3:.0f} mm) does not clearly exceed the systematic "
+                          f"floor {floor * 1e3:.2f} mm (+ {CURVATURE_SIGMA:g} standard "
+                          f"errors): a plane, flat to {flat.peak_to_valley * 1e3:.2f} mm "
+                          f"(peak to valley; RMS {flat.rms * 1e3:.2f} mm)")
+                b, group = cand, [cand]
+    return group, reason
 
 
 def offset_radius_stderr(fit, idx, x, n, w, extras, opts: Thresholds) -> float:
@@ -369,7 +496,8 @@ def merge_patches(fits, points, normals, weights, opts: Thresholds, col: NoteSin
             continue
         full = np.zeros(points.shape[0], bool)
         full[idx[np.asarray(merged.inliers, bool)]] = True
-        out[target] = dataclasses.replace(merged, inliers=full, n_inliers=int(full.sum()))
+        out[target] = dataclasses.replace(merged, inliers=full, n_inliers=int(full.sum()),
+                                          flatness=g.flatness)
         col.add("info", "fit", f"{f.n_inliers} points of a second {f.kind} patch merged into "
                 f"surface {target}: the same {f.kind} probed in separate patches",
                 count=f.n_inliers)
@@ -414,20 +542,35 @@ def autocorrelation_time(r: np.ndarray, max_lag: int | None = None) -> float:
     return max(tau, 1.0)
 
 
-def inflate_for_correlation(fit, points, normals, point_time, point_run):
-    """Scale a fit's covariance by the autocorrelation time of its residuals.
+def inflate_for_correlation(fit, points, normals, point_time, point_run, weights=None):
+    """Widen a fit's covariance for the autocorrelation of its residuals along the path.
 
     The fitter treats points as independent; contact points of a filtered,
     controlled contact are not (neighbouring samples share the filtered
-    noise and the controller's slow errors). The residuals (distance and the
-    two tangential normal components, in time order within each run) give
-    the integrated autocorrelation time tau, the largest of the three scales
-    the covariance (standard errors by sqrt(tau)). Recorded in the report as
-    ``stderr_inflation``.
+    noise and the controller's slow errors). The residuals, in time order
+    within each run, give an integrated autocorrelation time for the
+    distances, ``tau_d``, and for the normals (the larger of the two
+    tangential components), ``tau_n``: n correlated residuals carry the
+    information of n / tau independent ones. Each residual type's
+    information is inflated by its own time, in the sandwich
+
+        C = A⁻¹ (tau_d A_d + tau_n A_n) A⁻¹,   A = A_d + A_n
+
+    (``A_d``, ``A_n`` the Gauss-Newton information of the distances and of
+    the normals at the fit's noise levels, ``A⁻¹`` the fit's covariance).
+    With equal times this is ``tau`` times the covariance. One time for
+    both (the larger), as before, widens what one residual type fixes by the
+    other's correlation; on the small caps of ``benchmarks/bench_smallcap.py``
+    (distances' tau about 25, normals' 25-150) the difference is small (the
+    standard errors changed by 0-2 %).
+
+    ``weights`` are the fit's weights (default 1). Returns the widened fit and
+    the largest factor by which a parameter's variance grew (recorded in the
+    report as ``stderr_inflation``).
     """
     import dataclasses
 
-    from surfid.fit.local import residuals
+    from surfid.fit.local import normal_equations, residuals
 
     inl = np.asarray(fit.inliers, bool)
     order = np.lexsort((point_time[inl], point_run[inl]))
@@ -436,12 +579,25 @@ def inflate_for_correlation(fit, points, normals, point_time, point_run):
     model_n = fit.model.normal_at(x)
     dn = n - model_n
     fr = np.asarray(fit.frame)
-    taus = [autocorrelation_time(d), autocorrelation_time(dn @ fr[:3, 0]),
-            autocorrelation_time(dn @ fr[:3, 1])]
-    tau = float(max(taus))
-    cov = np.asarray(fit.covariance) * tau
-    stderr = {k: float(v) * math.sqrt(tau) for k, v in dict(fit.stderr).items()}
-    return dataclasses.replace(fit, covariance=cov, stderr=stderr), tau
+    tau_d = autocorrelation_time(d)
+    tau_n = max(autocorrelation_time(dn @ fr[:3, 0]), autocorrelation_time(dn @ fr[:3, 1]))
+    cov0 = np.asarray(fit.covariance)
+    cov = cov0 * max(tau_d, tau_n)
+    if np.all(np.isfinite(cov0)) and fit.sigma_d > 0 and fit.sigma_n > 0:
+        wts = (np.ones(x.shape[0]) if weights is None
+               else np.asarray(weights, float)[inl][order])
+        eq = normal_equations(fit.model, fr, x, None, wts)
+        mid = tau_d * eq.h_d / fit.sigma_d**2 + tau_n * eq.h_n / fit.sigma_n**2
+        sand = cov0 @ mid @ cov0
+        sand = 0.5 * (sand + sand.T)
+        if np.all(np.isfinite(sand)) and np.all(np.diag(sand) > 0):
+            cov = sand
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = np.where(np.diag(cov0) > 0, np.diag(cov) / np.diag(cov0), np.nan)
+    factor = float(np.nanmax(ratio)) if np.any(np.isfinite(ratio)) else float(max(tau_d, tau_n))
+    stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
+              for j, name in enumerate(fit.param_names)}
+    return dataclasses.replace(fit, covariance=cov, stderr=stderr), factor
 
 
 __all__ = [

@@ -14,9 +14,13 @@ orthogonal distance is within ``distance_threshold`` [m] **and** its normal is
 within ``angle_threshold`` [rad] of the model normal; hypotheses are scored in
 batches (numpy broadcasting over hypotheses x points). The best hypothesis is
 polished by local optimisation (LO-RANSAC: refit on its inliers and rescore),
-which matters when normals are noisy. The random stream comes only from
-``rng``; all reductions avoid BLAS so the same seed gives the same result
-whatever the thread count. See ``docs/fitting.md``.
+which matters when normals are noisy. Above 4096 points hypotheses are scored
+on a random subset; the best one's count is scaled to the whole cloud (with
+its sampling standard error) and then confirmed on all points, so a surface
+holding a small fraction of a large cloud is accepted on its real size. The
+random stream comes only from ``rng``; all reductions avoid BLAS so the same
+seed gives the same result whatever the thread count. See
+``docs/fitting.md``.
 """
 
 from __future__ import annotations
@@ -38,6 +42,10 @@ __all__ = ["RansacResult", "ransac", "ransac_arrays"]
 _SAMPLE_SIZE = {"plane": 1, "cylinder": 2, "sphere": 2}
 _BATCHES = (16, 32, 64)  # hypotheses per batch: first, second, then all later
 _MAX_SCORE_POINTS = 4096  # hypotheses are scored on a random subset above this
+SAMPLING_Z = 4.0
+"""Standard errors of the subset's scaled inlier count by which it may fall short
+of ``min_inliers`` and still be confirmed on all points (a surface of exactly
+``min_inliers`` points falls further short by chance with probability 3e-5)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
@@ -49,13 +57,19 @@ class RansacResult:
     model : Plane, Cylinder or Sphere
         Best model, refitted on its consensus set (of the scored subset).
     inliers : ndarray of bool, shape (n,)
-        Points within both thresholds of ``model``.
+        Points within both thresholds of ``model`` (all points, not only the
+        scored subset).
     n_trials : int
         Minimal samples drawn.
     n_degenerate : int
         Samples that gave no hypothesis (close normals, bad radius).
     rms : float
         RMS orthogonal distance of the inliers [m].
+    confidence : float
+        Probability that at least one all-inlier minimal sample of ``model``'s
+        consensus set was drawn in ``n_trials`` (judged from its inlier
+        ratio); below ``stop_probability`` when ``max_trials`` cut the search
+        short.
     """
 
     model: Primitive
@@ -63,6 +77,7 @@ class RansacResult:
     n_trials: int
     n_degenerate: int
     rms: float
+    confidence: float = math.nan
 
     def __post_init__(self) -> None:
         inl = np.array(self.inliers, dtype=bool)
@@ -230,12 +245,42 @@ def _local_optimise(
 
 
 def _required_trials(ratio: float, m: int, p: float) -> float:
+    """Minimal samples needed to draw an all-inlier one with probability p."""
     if ratio <= 0.0:
         return math.inf
     good = ratio**m
     if good >= 1.0:
         return 1.0
-    return math.log(1.0 - p) / math.log(1.0 - good)
+    return math.log(1.0 - p) / math.log1p(-good)
+
+
+def _sample_probability(ratio: float, m: int, trials: int) -> float:
+    """Probability that ``trials`` samples of size m hit an all-inlier one."""
+    good = min(max(ratio, 0.0), 1.0) ** m
+    if good >= 1.0:
+        return 1.0
+    return -math.expm1(trials * math.log1p(-good))
+
+
+def _scaled_count(
+    inl: NDArray[np.bool_], ws: NDArray[np.float64], total_w: float
+) -> tuple[float, float]:
+    """Weighted inlier count of the subset scaled to the cloud, and its std error.
+
+    The subset is a simple random sample (without replacement) of s of the
+    cloud's N points; with y = w * inlier, N * mean(y) estimates the cloud's
+    count with variance N^2 var(y) / s * (N - s) / (N - 1).
+    """
+    y = np.where(inl, ws, 0.0)
+    s = y.size
+    mean_w = float(np.mean(ws)) if s else 0.0
+    n_cloud = total_w / mean_w if mean_w > 0.0 else float(s)
+    est = n_cloud * float(np.mean(y)) if s else 0.0
+    if s < 2 or n_cloud <= s:
+        return est, 0.0
+    fpc = (n_cloud - s) / max(n_cloud - 1.0, 1.0)
+    se = n_cloud * math.sqrt(float(np.var(y, ddof=1)) / s * fpc)
+    return est, se
 
 
 def ransac(
@@ -277,7 +322,9 @@ def ransac(
     weights : array-like, shape (n,), optional
         Non-negative per-point weights for scoring and refitting.
     min_inliers : int, optional
-        Fewest inliers accepted; default ``max(2 k, 10)`` (k parameters).
+        Fewest inliers accepted (weighted count over all points); default
+        ``max(2 k, 10)`` (k parameters). Above 4096 points the subset's count
+        is scaled to the cloud and confirmed on all points.
     min_normal_angle : float, optional
         Two-point samples need normals at least this far apart [rad].
     max_radius : float, optional
@@ -291,7 +338,9 @@ def ransac(
     Raises
     ------
     FitError
-        Too few points, or no hypothesis reached ``min_inliers``.
+        Too few points, or no hypothesis reached ``min_inliers``; the message
+        gives the best count and, when ``max_trials`` was too small to sample
+        a surface of ``min_inliers`` points reliably, the trials needed.
 
     Examples
     --------
@@ -398,16 +447,60 @@ def ransac_arrays(
         if cand_score > best_score:
             best, best_score = cand, cand_score
             required = _required_trials(best_score / total_w, m, stop_probability)
-    if best is None or best_score < need:
-        found = 0 if best is None else int(best_score)
+    if best is None:
+        # every sample degenerate: more trials would not help
         raise FitError(
-            f"{kind} RANSAC: best model has {found} inliers of {s} scored points, "
-            f"need at least {need} ({n_trials} trials, {n_degenerate} degenerate)"
+            f"{kind} RANSAC: best model has 0 inliers of {s} scored points, need at "
+            f"least {need} ({n_trials} trials, {n_degenerate} degenerate)"
+            + ("" if n_degenerate == n_trials else
+               _search_note(need, total, m, n_trials, max_trials, stop_probability))
         )
+    scored_inl = _classify(best, xs, ns, td, ta)
+    if s < total:
+        est, se = _scaled_count(scored_inl, ws, float(np.sum(w)))
+        if est + SAMPLING_Z * se < need:
+            raise FitError(
+                f"{kind} RANSAC: best model has about {est:.0f} ± {se:.0f} inliers "
+                f"({int(np.count_nonzero(scored_inl))} of {s} scored points, scaled to "
+                f"all {total}), need at least {need} ({n_trials} trials, "
+                f"{n_degenerate} degenerate)"
+                + _search_note(need, total, m, n_trials, max_trials, stop_probability)
+            )
     d, cos = residuals(best, x, n)
     inl = (np.abs(d) <= td) & (cos >= cos_t)
+    found = float(np.sum(w[inl]))
+    if found < need:
+        n_scored = int(np.count_nonzero(scored_inl))
+        where = (
+            f"of {total} points"
+            if s == total
+            else f"of all {total} points ({n_scored} of {s} scored)"
+        )
+        raise FitError(
+            f"{kind} RANSAC: best model has {found:.0f} inliers {where}, need at least "
+            f"{need} ({n_trials} trials, {n_degenerate} degenerate)"
+            + _search_note(need, total, m, n_trials, max_trials, stop_probability)
+        )
     d_in = d[inl]
     rms = float(np.sqrt(np.mean(d_in * d_in))) if d_in.size else math.nan
+    ratio = found / max(float(np.sum(w)), 1e-300)
     return RansacResult(
-        model=best, inliers=inl, n_trials=n_trials, n_degenerate=n_degenerate, rms=rms
+        model=best, inliers=inl, n_trials=n_trials, n_degenerate=n_degenerate, rms=rms,
+        confidence=_sample_probability(ratio, m, n_trials),
+    )
+
+
+def _search_note(
+    need: int, total: int, m: int, n_trials: int, max_trials: int, p: float
+) -> str:
+    """Say whether the search was long enough to find a surface of ``need`` points."""
+    ratio = need / max(total, 1)
+    prob = _sample_probability(ratio, m, n_trials)
+    if prob >= p or n_trials < max_trials:
+        return ""
+    req = _required_trials(ratio, m, p)
+    return (
+        f"; a surface of {need} of {total} points would have been sampled with "
+        f"probability {prob:.2f} only: max_trials {max_trials} is below the "
+        f"{req:.0f} trials needed for {p:g}"
     )

@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
 from ..geometry import Primitive
+from .consistency import check_equations, order_tau, reconcile_normals
 from .local import (
     PARAM_NAMES,
     NormalEquations,
@@ -157,6 +158,7 @@ def refine(
     reclassify: bool = True,
     max_iterations: int = 100,
     max_radius: float | None = None,
+    check_normals: bool | None = None,
 ) -> SurfaceFit:
     """Refine ``model`` by geometric least squares on points and normals.
 
@@ -188,6 +190,14 @@ def refine(
     max_radius : float, optional
         Give up (``FitError``) when a radius grows beyond this [m]; default
         100 times the diagonal of the inliers' bounding box.
+    check_normals : bool, optional
+        Test the normals against the points at the optimum
+        (:func:`surfid.fit.consistency.normals_consistency`) and, if they
+        disagree, down-weight them and widen the covariance
+        (:func:`~surfid.fit.consistency.reconcile_normals`); the outcome is
+        ``fit.normals_check``. Default: when ``sigma_n`` is estimated (a given
+        ``sigma_n`` is taken as vouched for, and refits with fixed noise,
+        e.g. finite differences, must not switch).
 
     Returns
     -------
@@ -232,6 +242,7 @@ def refine(
         reclassify=reclassify,
         max_iterations=max_iterations,
         max_radius=max_radius,
+        check_normals=check_normals,
     )
 
 
@@ -313,6 +324,7 @@ def refine_arrays(
     reclassify: bool = True,
     max_iterations: int = 100,
     max_radius: float | None = None,
+    check_normals: bool | None = None,
 ) -> SurfaceFit:
     """:func:`refine` on validated arrays (unit normals, weights (n,))."""
     k = model.n_params
@@ -398,8 +410,15 @@ def refine_arrays(
         else:
             eq = normal_equations(model, frame, x[inl], n[inl], w[inl])
     cov, poor = uncertainty(model.kind, eq, sw, sd, sn)
-    names = PARAM_NAMES[model.kind]
     d_all, cos_all = residuals(model, x, n)
+    check = None
+    if (sigma_n is None) if check_normals is None else check_normals:
+        check = check_equations(eq, sd, sn, tau=order_tau(d_all[inl]))
+        if check.flagged:
+            model, frame, cov, check = reconcile_normals(
+                model, x[inl], n[inl], w[inl], sd, sn, check, cov)
+            d_all, cos_all = residuals(model, x, n)
+    names = PARAM_NAMES[model.kind]
     params = {
         key: (tuple(v) if isinstance(v, list) else v)
         for key, v in model.to_dict().items()
@@ -425,6 +444,7 @@ def refine_arrays(
             model.n_params, d_all, cos_all, w, sd, sn, td, ta, _data_extent(x)
         ),
         n_iterations=total_it,
+        normals_check=check,
     )
 
 

@@ -1,7 +1,8 @@
 """Result of a surface fit, its uncertainty and the model-selection criterion.
 
-:class:`SurfaceFit` (frozen), the covariance and coverage diagnostics of the
-local parameters (:func:`uncertainty`), the robust BIC
+:class:`SurfaceFit` (frozen) with, for planes, its :class:`Flatness`; the
+covariance and coverage diagnostics of the local parameters
+(:func:`uncertainty`), the robust BIC
 (:func:`robust_bic`, :func:`parameter_penalty`) and the input checks shared by
 the fitters. Conventions are in ``docs/fitting.md``.
 """
@@ -30,11 +31,13 @@ from .local import (
 
 __all__ = [
     "ENTANGLEMENT_LIMIT",
+    "Flatness",
     "NORMALS_ONLY_LIMIT",
     "SurfaceFit",
     "check_inputs",
     "check_thresholds",
     "classify",
+    "flatness_of",
     "parameter_penalty",
     "robust_bic",
     "uncertainty",
@@ -153,6 +156,97 @@ def _classify(
 # result
 
 
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Flatness:
+    """How flat a fitted plane's points are, and the curvature that was rejected.
+
+    Attributes
+    ----------
+    peak_to_valley : float
+        Largest minus smallest orthogonal residual of the inliers from the
+        fitted plane [m] (noise included).
+    rms : float
+        RMS of those residuals [m].
+    rejected_kind : {"cylinder", "sphere"} or None
+        The best curved alternative fitted to the same points (None if no
+        curved kind was fitted).
+    rejected_radius : float
+        Its radius [m] (nan if none).
+    rejected_sagitta : float
+        Its sagitta over the probed extent [m] (nan if none): how far the
+        curved surface departs from flat across the points
+        (``docs/fitting.md``, "Systematic floor").
+    floor : float
+        The systematic floor the sagitta was weighed against [m] (nan if none).
+    """
+
+    peak_to_valley: float
+    rms: float
+    rejected_kind: str | None = None
+    rejected_radius: float = math.nan
+    rejected_sagitta: float = math.nan
+    floor: float = math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (SI; nan as None)."""
+
+        def num(v: float) -> float | None:
+            return float(v) if math.isfinite(v) else None
+
+        return {
+            "peak_to_valley_m": num(self.peak_to_valley),
+            "rms_m": num(self.rms),
+            "rejected_kind": self.rejected_kind,
+            "rejected_radius_m": num(self.rejected_radius),
+            "rejected_sagitta_m": num(self.rejected_sagitta),
+            "floor_m": num(self.floor),
+        }
+
+
+def flatness_of(
+    model: Plane,
+    points: ArrayLike,
+    *,
+    rejected_kind: str | None = None,
+    rejected_radius: float = math.nan,
+    rejected_sagitta: float = math.nan,
+    floor: float = math.nan,
+) -> Flatness:
+    """Peak-to-valley and RMS of the orthogonal residuals of points from a plane.
+
+    Parameters
+    ----------
+    model : Plane
+    points : array-like, shape (n, 3)
+        The plane's inliers [m].
+    rejected_kind, rejected_radius, rejected_sagitta, floor : optional
+        The curved alternative that was rejected (see :class:`Flatness`).
+
+    Returns
+    -------
+    Flatness
+
+    Examples
+    --------
+    >>> f = flatness_of(Plane(normal=[0, 0, 1], offset=0.0),
+    ...                 [[0, 0, -1e-3], [1, 0, 2e-3], [0, 1, 0.0]])
+    >>> round(f.peak_to_valley * 1e3, 6), round(f.rms * 1e3, 4)
+    (3.0, 1.291)
+    """
+    x = as_points(points, "points").reshape(-1, 3)
+    if x.shape[0] == 0:
+        return Flatness(peak_to_valley=math.nan, rms=math.nan)
+    d = x @ model.normal - model.offset
+    return Flatness(
+        peak_to_valley=float(np.max(d) - np.min(d)),
+        rms=float(np.sqrt(np.mean(d * d))),
+        rejected_kind=rejected_kind,
+        rejected_radius=float(rejected_radius),
+        rejected_sagitta=float(rejected_sagitta),
+        floor=float(floor),
+    )
+
+
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)
 class SurfaceFit:
     """A refined surface with its uncertainty.
@@ -194,6 +288,18 @@ class SurfaceFit:
         points given to the fit; lower is better.
     n_iterations : int
         Levenberg-Marquardt iterations done.
+    flatness : Flatness or None
+        Planes chosen by :func:`surfid.fit.fit_surface` (and
+        :func:`surfid.fit.fit_plane`): peak-to-valley and RMS of the inliers'
+        residuals and the curvature rejected; None for other kinds or fits
+        made by :func:`surfid.fit.refine` alone.
+    normals_check : NormalsCheck or None
+        The consistency test of the normals against the points
+        (:mod:`surfid.fit.consistency`); when ``normals_check.flagged`` the
+        normals were down-weighted in the directions both fix (by
+        ``normals_check.sigma_n_factor``; ``sigma_n`` stays the estimated
+        noise) and the covariance widened.
+        None if not tested.
     """
 
     model: Primitive
@@ -212,6 +318,8 @@ class SurfaceFit:
     extent: Mapping[str, float]
     bic: float
     n_iterations: int = field(default=0)
+    flatness: Flatness | None = None
+    normals_check: Any = None
 
     def __post_init__(self) -> None:
         inl = np.array(self.inliers, dtype=bool)
@@ -279,10 +387,27 @@ def _extent(
         )
         occupied = np.bincount(idx, minlength=bins) > 0
         longest = _longest_circular_run(~occupied)
+        if 0 < longest < bins:
+            # exact: the azimuths' range, measured from the middle of the gap
+            start = _longest_circular_run_start(~occupied)
+            mid = -np.pi + (start + 0.5 * longest) * (2.0 * np.pi / bins)
+            rel = np.mod(ang - mid, 2.0 * np.pi)
+            return {"angle": float(np.ptp(rel)), "length": float(np.ptp(z))}
         gap = min(longest, bins) * (2.0 * np.pi / bins)
         return {"angle": float(2.0 * np.pi - gap), "length": float(np.ptp(z))}
     cz = z / np.sqrt(u * u + v * v + z * z)
     return {"half_angle": float(np.arccos(np.clip(cz.min(), -1.0, 1.0)))}
+
+
+def _longest_circular_run_start(flags: NDArray[np.bool_]) -> int:
+    """Index where the longest circular run of True starts (flags neither all
+    True nor all False)."""
+    start = int(np.argmin(flags))  # rotate so that the array starts with False
+    f = np.concatenate([np.roll(flags, -start), [False]]).astype(np.int8)
+    edges = np.diff(np.concatenate([[0], f]))
+    ups, downs = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    j = int(np.argmax(downs - ups))
+    return (int(ups[j]) + start) % flags.size
 
 
 def _longest_circular_run(flags: NDArray[np.bool_]) -> int:
@@ -464,7 +589,7 @@ def _bic_from_residuals(
     ta: float,
     extent: float,
 ) -> float:
-    chi2 = d * d / sigma_d**2 + (2.0 - 2.0 * cos) / sigma_n**2
+    chi2 = d * d / sigma_d**2 + np.maximum(2.0 - 2.0 * cos, 0.0) / sigma_n**2
     tau2 = (td / sigma_d) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sigma_n**2
     cost = float(np.sum(w * (-2.0 * np.logaddexp(-0.5 * chi2, -0.5 * tau2))))
     return cost + k * parameter_penalty(float(np.sum(w)), extent, sigma_d)

@@ -14,11 +14,12 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import os
+import stat
 from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
-from surfid.errors import UnknownFormatError
+from surfid.errors import SurfidError, UnknownFormatError, name_input
 
 if TYPE_CHECKING:
     from surfid.io.base import ReadOptions
@@ -92,6 +93,57 @@ def get_reader(name: str) -> ModuleType:
     return importlib.import_module(module)
 
 
+def check_input(path: str | os.PathLike[str]) -> Path:
+    """Refuse, before opening it, anything that is not a regular file or a folder.
+
+    Reading a named pipe, a socket or a device would block or never end, so
+    only regular files (and folders, for ROS 2 bags) are read. Symbolic links
+    are followed. Nothing is opened: the check is one :func:`os.stat`.
+
+    Parameters
+    ----------
+    path : path-like
+        The input named by the user.
+
+    Returns
+    -------
+    path : Path
+
+    Raises
+    ------
+    UnknownFormatError
+        ``path`` does not exist, cannot be examined, or is not a regular
+        file or a folder; the message names it and says what it is.
+
+    Examples
+    --------
+    >>> import os, tempfile, pathlib
+    >>> fifo = pathlib.Path(tempfile.mkdtemp()) / "pipe.txt"
+    >>> os.mkfifo(fifo)
+    >>> try:
+    ...     check_input(fifo)
+    ... except UnknownFormatError as err:
+    ...     print(str(err).split(": ")[1])
+    is a named pipe (FIFO), not a regular file
+    """
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except OSError as err:
+        raise UnknownFormatError(
+            f"{p}: cannot read the file ({err.strerror or type(err).__name__}); "
+            f"expected a log in one of: {_expected()}"
+        ) from err
+    if stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode):
+        return p
+    from surfid._files import file_type
+
+    raise UnknownFormatError(
+        f"{p}: is a {file_type(st)}, not a regular file: expected a log file or "
+        "a ROS 2 bag folder"
+    )
+
+
 def _extension_matches(module: ModuleType, path: Path) -> bool:
     lowered = path.name.lower()
     return any(
@@ -119,7 +171,9 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     Raises
     ------
     UnknownFormatError
-        The file does not exist, is empty, or no reader recognises it; the
+        The file does not exist, is not a regular file or a folder (a named
+        pipe, a device: refused before it is opened, see
+        :func:`check_input`), is empty, or no reader recognises it; the
         message names the file, what was found and the formats expected.
 
     Examples
@@ -130,7 +184,7 @@ def detect_format(path: str | os.PathLike[str]) -> str:
     >>> detect_format(p)
     'exc'
     """
-    p = Path(path)
+    p = check_input(path)
     if p.is_dir():
         head = b""
         found = "a directory"
@@ -211,9 +265,12 @@ def read_log(
     Raises
     ------
     UnknownFormatError
-        Unknown ``format``, or content no reader recognises.
+        Unknown ``format``, content no reader recognises, or an input that
+        is not a regular file or a folder (:func:`check_input`).
     LogFormatError
         The file does not follow its format; names the file and line.
+        Every error raised while reading names ``path``
+        (:func:`surfid.errors.name_input`).
 
     Examples
     --------
@@ -229,9 +286,13 @@ def read_log(
     from surfid.io.base import ReadOptions
 
     options = options or ReadOptions()
-    name = format or detect_format(path)
+    p = check_input(path)
+    name = format or detect_format(p)
     module = get_reader(name)
-    return list(module.read(Path(path), _as_robot(robot), options))
+    try:
+        return list(module.read(p, _as_robot(robot), options))
+    except SurfidError as err:
+        raise name_input(err, p) from None
 
 
 def write_log(
@@ -293,6 +354,7 @@ __all__ = [
     "READERS",
     "WRITERS",
     "available_formats",
+    "check_input",
     "detect_format",
     "get_reader",
     "read_log",

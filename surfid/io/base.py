@@ -44,11 +44,16 @@ class ReadOptions:
     split_runs : bool
         Split concatenated runs (time restarting at 0) into separate
         sessions instead of raising.
+    strict : bool
+        Refuse an MCAP file cut short (no summary or footer) with an error
+        naming the byte offset where it stops being readable, instead of
+        recovering its complete messages with a warning note.
     """
 
     skip_bad_lines: bool = False
     time_repair: TimeRepair = "error"
     split_runs: bool = False
+    strict: bool = False
 
 
 @runtime_checkable

@@ -42,8 +42,12 @@ from surfid.io.text import (
     HashedChunks,
     atomic_write,
     check_fields,
+    decode_header,
+    fallback_note,
     format_rows,
     iter_lines,
+    list_lines,
+    shorten,
     snippet,
 )
 from surfid.robot.coupling import motors_from_joints
@@ -73,16 +77,18 @@ WORKERS = 2
 """Threads parsing chunks (pandas' C parser releases the GIL while tokenizing)."""
 
 _NA_VALUES = ["NaN", "nan", "NAN", "-nan", "+nan", "-NaN", "+NaN"]
-_KEY_VALUE = re.compile(r"^([A-Za-z_][\w.\-]*)\s*:\s*(.*?)\s*$")
+# greedy value, stripped afterwards: a lazy one with a trailing \s*$ backtracks
+# quadratically on a long line of blanks
+_KEY_VALUE = re.compile(r"^([A-Za-z_][\w.\-]*)\s*:(.*)$", re.DOTALL)
 _BOM = b"\xef\xbb\xbf"
 
 
 def sniff(head: bytes, path: Path | None = None) -> bool:
     """Whether ``head`` (the first bytes of a file) looks like an Exc_handler log.
 
-    True for text whose first non-blank line is a ``%`` header line, or a
-    line of at least two numbers. Binary data (NUL bytes, invalid UTF-8) and
-    other text are rejected.
+    True for text whose first non-blank line is a ``%`` header line (whatever
+    the encoding of its comment text), or a line of at least two numbers.
+    Binary data (NUL bytes) and other text are rejected.
 
     Parameters
     ----------
@@ -105,20 +111,17 @@ def sniff(head: bytes, path: Path | None = None) -> bool:
     if len(lines) > 1 and not head.endswith(b"\n"):
         lines.pop()  # possibly cut in the middle
     for raw in lines:
-        try:
-            s = raw.decode("utf-8").strip()
-        except UnicodeDecodeError:
-            return False
+        s = raw.strip()
         if not s:
             continue
-        if s.startswith("%"):
-            return True
-        tokens = s.split("%", 1)[0].split()
+        if s.startswith(b"%"):
+            return True  # a comment: its text may be in any encoding
+        tokens = s.split(b"%", 1)[0].split()
         if len(tokens) < 2:
             return False
         try:
             for x in tokens:
-                if "_" in x:
+                if b"_" in x:
                     return False
                 float(x)
         except ValueError:
@@ -135,6 +138,8 @@ class _Header:
     key_lines: dict[str, int] = field(default_factory=dict)
     notes: list[Note] = field(default_factory=list)
     last_line: int = 0
+    fallback_lines: list[int] = field(default_factory=list)
+    repeated: dict[str, list[int]] = field(default_factory=dict)
 
     def consume(self, path: str, chunk: bytes, first: int) -> int | None:
         """Parse the header lines at the start of ``chunk``.
@@ -151,25 +156,43 @@ class _Header:
             self.last_line = line
             if not s:
                 continue
-            m = _KEY_VALUE.match(s[1:].decode("utf-8", errors="replace").strip())
+            text, fallback = decode_header(s[1:])
+            if fallback:
+                self.fallback_lines.append(line)
+            m = _KEY_VALUE.match(text.strip())
             if m is None:
                 continue
-            key, value = m.group(1), m.group(2)
+            key, value = m.group(1), m.group(2).strip()
             if key in self.meta:
-                self.notes.append(
-                    Note(
-                        kind="warning",
-                        message=(
-                            f"{path}:{line}: header key {key!r} given again "
-                            f"(first at line "
-                            f"{self.key_lines[key]}); using the last value {value!r}"
-                        ),
-                        line=line,
-                    )
-                )
+                self.repeated.setdefault(key, [self.key_lines[key]]).append(line)
             self.meta[key] = value
             self.key_lines[key] = line
         return None
+
+    def finish(self, path: str) -> list[Note]:
+        """The notes on the whole header: repeated keys, non-UTF-8 lines."""
+        notes = list(self.notes)
+        if self.repeated:
+            keys = list(self.repeated)
+            first = keys[0]
+            lines = self.repeated[first]
+            more = f" (and {len(keys) - 1} more key(s))" if len(keys) > 1 else ""
+            notes.append(
+                Note(
+                    kind="warning",
+                    message=(
+                        f"{path}:{lines[1]}: header key {snippet(first)} given again "
+                        f"({len(lines)} times, at lines {list_lines(lines)}){more}; "
+                        f"using the last value {snippet(self.meta[first])}"
+                    ),
+                    line=lines[1],
+                    count=sum(len(v) - 1 for v in self.repeated.values()),
+                )
+            )
+        note = fallback_note(path, self.fallback_lines)
+        if note is not None:
+            notes.append(note)
+        return notes
 
     def get(self, key: str) -> tuple[str, int] | None:
         """Value and line of ``key`` (case-insensitive), or ``None``."""
@@ -203,7 +226,7 @@ def _layout(header: _Header, path: str) -> tuple[_Layout, list[Note]]:
     for i, n in enumerate(lower):
         if n in seen:
             raise LogFormatError(
-                f"columns: {names[i]!r} named twice "
+                f"columns: {snippet(names[i])} named twice "
                 f"(columns {seen[n] + 1} and {i + 1})",
                 path=path,
                 line=line,
@@ -231,7 +254,7 @@ def _layout(header: _Header, path: str) -> tuple[_Layout, list[Note]]:
             )
             raise LogFormatError(
                 f"columns: {what} column {missing[0]!r} is missing "
-                f"(have: {' '.join(names)})",
+                f"(have: {shorten(' '.join(names))})",
                 path=path,
                 line=line,
                 column=missing[0],
@@ -243,7 +266,10 @@ def _layout(header: _Header, path: str) -> tuple[_Layout, list[Note]]:
         notes.append(
             Note(
                 kind="info",
-                message=f"{path}:{line}: extra column(s) ignored: {', '.join(extra)}",
+                message=(
+                    f"{path}:{line}: {len(extra)} extra column(s) ignored: "
+                    f"{shorten(', '.join(extra))}"
+                ),
                 line=line,
                 count=len(extra),
             )
@@ -261,15 +287,34 @@ def apply_map(
     Same result as :func:`~surfid.robot.joints_from_motors` with
     ``matrix = robot.drive.joint_from_motor``. A multi-threaded BLAS spends
     far more time synchronising its threads than computing on such skinny
-    products (25x slower on a busy machine), so the readers use einsum's own
-    loops, writing into ``out`` when given.
+    products (25x slower on a busy machine), so the readers sum the
+    non-zero terms column by column, writing into ``out`` when given. Zero
+    entries are skipped, so a NaN in one motor column only reaches the
+    joints that motor drives (and the notes name the right columns).
 
     Examples
     --------
     >>> apply_map(np.diag([1.0, 2, 3, 4, 5, 6]), np.ones((1, 6))).tolist()
     [[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]]
+    >>> apply_map(np.eye(6), np.array([[np.nan, 1, 1, 1, 1, 1]])).tolist()[0][1:]
+    [1.0, 1.0, 1.0, 1.0, 1.0]
     """
-    return np.einsum("nj,ij->ni", x, matrix, out=out)
+    x = np.asarray(x, dtype=np.float64)
+    if out is None:
+        out = np.empty((x.shape[0], matrix.shape[0]))
+    for i in range(matrix.shape[0]):
+        col = out[:, i]
+        terms = [
+            (j, float(matrix[i, j])) for j in range(matrix.shape[1]) if matrix[i, j]
+        ]
+        if not terms:
+            col[:] = 0.0
+            continue
+        (j0, c0), *rest = terms
+        np.multiply(x[:, j0], c0, out=col)
+        for j, c in rest:
+            col += x[:, j] * c
+    return out
 
 
 @dataclass(frozen=True)
@@ -721,7 +766,7 @@ def read(
             consume(queue.popleft().result())
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-    notes = [*header.notes, *notes, *tracker.finish()]
+    notes = [*header.finish(name), *notes, *tracker.finish()]
     if sink.n == 0:
         if tracker.dropped is not None:  # the only data line was broken
             raise tracker.dropped.error(name, "no other data line")
@@ -750,7 +795,7 @@ def read(
             Note(
                 kind="warning",
                 message=(
-                    f"{name}: the log says robot {robot_name!r}, converted with "
+                    f"{name}: the log says robot {snippet(robot_name)}, converted with "
                     "the robot "
                     f"description {robot.name!r} ({robot.source})"
                 ),
@@ -766,7 +811,8 @@ def read(
                 Note(
                     kind="warning",
                     message=(
-                        f"{name}:{h[1]}: h: expected a number [s], got {h[0]!r}; "
+                        f"{name}:{h[1]}: h: expected a number [s], got "
+                        f"{snippet(h[0])}; "
                         "ignored"
                     ),
                     line=h[1],
@@ -790,6 +836,7 @@ def read(
         },
         meta=header.meta,
         notes=notes,
+        robot=robot,
     )
 
 

@@ -24,7 +24,7 @@ from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
 from surfid.io.exc import apply_map
 from surfid.io.runs import Locator, build_logs, nominal_period
-from surfid.io.text import atomic_write, sha256_file
+from surfid.io.text import atomic_write, sha256_file, shorten, snippet
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
 from surfid.session import Note, ProbeLog
@@ -77,6 +77,10 @@ def _scalar(value: Any) -> float | None:
 def _load(path: str) -> tuple[dict[str, Any], list[str]]:
     import scipy.io
 
+    from surfid.io._matcheck import check_mat5
+
+    with open(path, "rb") as f:  # scipy's compiled reader segfaults on bad elements
+        check_mat5(f.read(), path)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
@@ -156,7 +160,8 @@ def read(
             have = sorted(k for k in data if not k.startswith("__"))
             raise LogFormatError(
                 f"required variable {var!r} is missing: expected t, q, f, m (and "
-                f"optionally qr, tau, qd, h, robot); found {', '.join(have) or 'none'}",
+                f"optionally qr, tau, qd, h, robot); found "
+                f"{shorten(', '.join(have)) or 'none'}",
                 path=name,
                 column=var,
             )
@@ -213,7 +218,10 @@ def read(
         notes.append(
             Note(
                 kind="info",
-                message=f"{name}: variable(s) ignored: {', '.join(sorted(ignored))}",
+                message=(
+                    f"{name}: variable(s) ignored: "
+                    f"{shorten(', '.join(sorted(ignored)))}"
+                ),
                 count=len(ignored),
             )
         )
@@ -222,7 +230,8 @@ def read(
             Note(
                 kind="warning",
                 message=(
-                    f"{name}: the file says robot {robot_name!r}, converted with "
+                    f"{name}: the file says robot {snippet(robot_name)}, converted "
+                    "with "
                     "the robot "
                     f"description {robot.name!r} ({robot.source})"
                 ),
@@ -246,6 +255,7 @@ def read(
         },
         meta=meta,
         notes=notes,
+        robot=robot,
     )
 
 

@@ -22,6 +22,7 @@ nothing is extrapolated.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import os
 import re
@@ -39,12 +40,13 @@ from surfid.io.exc import WRENCH_COLUMNS, apply_map
 from surfid.io.runs import (
     GAP_FACTOR,
     Locator,
-    finite_rows,
-    finite_time,
+    checked_period,
     gap_note,
     invalid_note,
     nominal_period,
     split_time,
+    usable_time,
+    value_validity,
 )
 from surfid.io.text import (
     BadLine,
@@ -52,8 +54,12 @@ from surfid.io.text import (
     HashedChunks,
     atomic_write,
     check_fields,
+    decode_header,
+    fallback_note,
     format_rows,
     iter_lines,
+    list_lines,
+    shorten,
     snippet,
 )
 from surfid.robot.coupling import motors_from_joints
@@ -74,6 +80,13 @@ FILTER_ORDER = 4
 
 CUTOFF_FRACTION = 0.8
 """Cut-off of the anti-alias filter as a fraction of the joint Nyquist frequency."""
+
+MAX_DECIMATION = 1000.0
+"""Largest ratio of the joint period to the force period that can be aligned.
+
+Beyond it the anti-alias filter's cut-off is below 1/1250 of the force
+Nyquist frequency, where a Butterworth design is numerically unusable (at
+1e-12 it is singular); such signals are refused instead."""
 
 _KEY = re.compile(rb"^#([A-Za-z_][\w.\-]*)(?:\s+(.*))?$")
 
@@ -127,7 +140,7 @@ class _Signal:
 
 
 def _declare(path: str, line: int, raw: bytes) -> _Signal:
-    text = raw.decode("utf-8", errors="replace").strip()
+    text = decode_header(raw)[0].strip()
     tokens = text.split()
     if len(tokens) < 2:
         raise LogFormatError(
@@ -141,13 +154,16 @@ def _declare(path: str, line: int, raw: bytes) -> _Signal:
         key, eq, value = tok.partition("=")
         if not eq or not key:
             raise LogFormatError(
-                f"signal {name}: expected key=value, got {tok!r}", path=path, line=line
+                f"signal {shorten(name)}: expected key=value, got {snippet(tok)}",
+                path=path,
+                line=line,
             )
         opts[key.lower()] = value
     fields = tuple(x for x in opts.get("fields", "").split(",") if x)
     if not fields:
         raise LogFormatError(
-            f"signal {name}: expected fields=f1,f2,... (the values in data order)",
+            f"signal {shorten(name)}: expected fields=f1,f2,... (the values in data "
+            "order)",
             path=path,
             line=line,
         )
@@ -159,8 +175,8 @@ def _declare(path: str, line: int, raw: bytes) -> _Signal:
             period = float("nan")
         if not (np.isfinite(period) and period > 0):
             raise LogFormatError(
-                f"signal {name}: period: expected a positive number [s], got "
-                f"{opts['period']!r}",
+                f"signal {shorten(name)}: period: expected a positive number [s], got "
+                f"{snippet(opts['period'])}",
                 path=path,
                 line=line,
             )
@@ -183,6 +199,8 @@ def _parse(path: str, options: ReadOptions) -> _Parsed:
     by_bytes: dict[bytes, _Signal] = {}
     meta: dict[str, str] = {}
     tracker = BadLineTracker(path, options.skip_bad_lines)
+    fallback_lines: list[int] = []
+    known: tuple[int, list[bytes], str] | None = None  # signal names, for bad lines
     seen_first = False
     for chunk, first in chunks:
         if first == 1:
@@ -207,19 +225,30 @@ def _parse(path: str, options: ReadOptions) -> _Parsed:
                         line=line,
                     )
             if s.startswith(b"#"):
-                _header_line(path, line, s, raw, signals, by_bytes, meta)
+                if _header_line(path, line, s, raw, signals, by_bytes, meta):
+                    fallback_lines.append(line)
                 continue
             parts = s.split()
             sig = by_bytes.get(parts[0])
             if sig is None:
-                name = parts[0].decode("utf-8", errors="replace")
-                prefix = len(parts) == 1 and any(k.startswith(name) for k in signals)
+                # computed once per set of signals, not per bad line (a file of
+                # many declarations and many bad lines must not be quadratic)
+                if known is None or known[0] != len(by_bytes):
+                    names = sorted(by_bytes)
+                    listing = shorten(", ".join(signals)) or "(none declared)"
+                    known = (len(by_bytes), names, listing)
+                _, names, listing = known
+                # a lone word that starts a signal name: a line cut short?
+                k = bisect.bisect_left(names, parts[0])
+                prefix = (
+                    len(parts) == 1 and k < len(names) and names[k].startswith(parts[0])
+                )
                 tracker.feed(
                     [
                         BadLine(
                             line,
-                            f"unknown signal {name!r}: expected one of "
-                            f"{', '.join(signals) or '(none declared)'}",
+                            f"unknown signal {snippet(parts[0])}: expected one of "
+                            f"{listing}",
                             raw,
                             cut_short=prefix,
                         )
@@ -247,6 +276,9 @@ def _parse(path: str, options: ReadOptions) -> _Parsed:
             path=path,
         )
     notes = tracker.finish()
+    note = fallback_note(path, fallback_lines)
+    if note is not None:
+        notes.append(note)
     return _Parsed(signals, meta, notes, chunks.sha256)
 
 
@@ -258,29 +290,32 @@ def _header_line(
     signals: dict[str, _Signal],
     by_bytes: dict[bytes, _Signal],
     meta: dict[str, str],
-) -> None:
+) -> bool:
+    """Apply one ``#`` line; True if its text was not UTF-8 (decoded as Latin-1)."""
     if s.startswith(b"#signal") and (len(s) == 7 or s[7:8].isspace()):
         sig = _declare(path, line, raw)
+        fallback = decode_header(raw)[1]
         old = signals.get(sig.name)
         if old is not None:
             if old.declaration != sig.declaration:
                 raise LogFormatError(
-                    f"signal {sig.name} declared again with different settings "
-                    "(first at "
-                    f"line {old.line}): {old.declaration!r} vs {sig.declaration!r}",
+                    f"signal {shorten(sig.name)} declared again with different "
+                    f"settings (first at line {old.line}): {snippet(old.declaration)} "
+                    f"vs {snippet(sig.declaration)}",
                     path=path,
                     line=line,
                 )
-            return
+            return fallback
         signals[sig.name] = sig
-        by_bytes[sig.name.encode("utf-8")] = sig
-        return
+        by_bytes[raw.split()[1]] = sig  # the bytes data lines start with
+        return fallback
     m = _KEY.match(s)
     if m is None:  # '# comment'
-        return
+        return False
     key = m.group(1).decode("ascii")
-    value = (m.group(2) or b"").decode("utf-8", errors="replace").strip()
-    meta["palsjo" if key == "PALSJO" else key] = value
+    value, fallback = decode_header(m.group(2) or b"")
+    meta["palsjo" if key == "PALSJO" else key] = value.strip()
+    return fallback
 
 
 def _joints(
@@ -366,6 +401,12 @@ def align_force(
     period_joints, period_force : float
         Nominal sample periods [s].
 
+    Raises
+    ------
+    ValueError
+        The joint period is more than :data:`MAX_DECIMATION` times the force
+        period (the readers turn it into a ``LogFormatError``).
+
     Returns
     -------
     wrench_joints : ndarray, shape (n, 6)
@@ -400,6 +441,12 @@ def align_force(
         and np.isfinite(period_joints)
         and period_force < 0.99 * period_joints
     )
+    if decimate and period_joints > MAX_DECIMATION * period_force:
+        raise ValueError(
+            f"the joint period {period_joints:.6g} s is more than {MAX_DECIMATION:g} "
+            f"times the force period {period_force:.6g} s: expected signals whose "
+            "rates differ less (the force cannot be low-pass filtered that far)"
+        )
     if decimate:
         cutoff = CUTOFF_FRACTION * 0.5 / period_joints
         sos = signal.butter(
@@ -500,18 +547,34 @@ def read(
                 "after the header",
                 path=name,
             )
-    for k, sig in signals.items():
-        if k in ("joints", "force"):
-            continue
+    others = [k for k in signals if k not in ("joints", "force")]
+    for k in others:
+        sig = signals[k]
         meta[f"signal.{k}"] = f"{sig.declaration} samples={tables[k][0].shape[0]}"
+    if len(others) == 1:
+        k = others[0]
         notes.append(
             Note(
                 kind="info",
                 message=(
-                    f"{name}:{sig.line}: signal {k!r} "
+                    f"{name}:{signals[k].line}: signal {shorten(k)!r} "
                     f"({tables[k][0].shape[0]} samples) ignored"
                 ),
-                line=sig.line,
+                line=signals[k].line,
+            )
+        )
+    elif others:  # one note, however many signals (a file may declare thousands)
+        lines = [signals[k].line for k in others]
+        notes.append(
+            Note(
+                kind="info",
+                message=(
+                    f"{name}: {len(others)} other signals ignored "
+                    f"({shorten(', '.join(others))}), declared at line(s) "
+                    f"{list_lines(lines)}"
+                ),
+                line=lines[0],
+                count=len(others),
             )
         )
     jv, jl = tables["joints"]
@@ -525,16 +588,18 @@ def read(
         ("force", fv[:, 0], fl, signals["force"].period),
     ):
         loc = Locator(name, lines, f"{label} ")
-        keep, t_notes = finite_time(t, loc)
+        keep, t_notes = usable_time(t, loc, options)
         rows = np.arange(t.shape[0]) if keep is None else np.flatnonzero(keep)
         loc = loc.take(rows)
         if rows.size == 0:
             raise LogFormatError(
-                f"no {label} sample has a finite time stamp", path=name
+                f"no {label} sample has a usable time stamp (finite, within the "
+                "range of ROS time)",
+                path=name,
             )
-        period = nominal_period(t[rows], decl)
+        period, p_notes = checked_period(t[rows], decl, loc, signals[label].line)
         parts, s_notes = split_time(t[rows], loc, options, period)
-        notes.extend(t_notes + s_notes)
+        notes.extend(t_notes + p_notes + s_notes)
         runs[label] = ([rows[p] for p in parts], period)
     j_runs, pj = runs["joints"]
     f_runs, pf = runs["force"]
@@ -551,7 +616,7 @@ def read(
             Note(
                 kind="warning",
                 message=(
-                    f"{name}: the log says robot {robot_name!r}, converted with "
+                    f"{name}: the log says robot {snippet(robot_name)}, converted with "
                     "the robot "
                     f"description {robot.name!r} ({robot.source})"
                 ),
@@ -561,12 +626,24 @@ def read(
     methods = set()
     results = []
     for jr, fr in zip(j_runs, f_runs, strict=True):
-        wj, covered, method = align_force(jv[jr, 0], fv[fr, 0], w[fr], pj, pf)
+        # implausible force samples (NaN/Inf, beyond the sensor range) are not
+        # used: a 1e308 would spread through the filter onto good samples
+        fvalid, f_notes = value_validity(
+            {"wrench": w[fr]}, Locator(name, fl[fr], "force "), robot,
+            action="not used for the alignment",
+        )
+        wf = np.where(fvalid[:, None], w[fr], np.nan)
+        try:
+            wj, covered, method = align_force(jv[jr, 0], fv[fr, 0], wf, pj, pf)
+        except ValueError as err:
+            raise LogFormatError(
+                f"cannot align force and joints: {err}", path=name
+            ) from err
         methods.add(method)
-        results.append((jr, fr, wj, covered))
+        results.append((jr, fr, wj, covered, f_notes))
     meta["alignment"] = "; ".join(sorted(methods))
     notes.append(Note(kind="info", message=f"{name}: {meta['alignment']}"))
-    for k, (jr, fr, wj, covered) in enumerate(results):
+    for k, (jr, fr, wj, covered, f_notes) in enumerate(results):
         run_notes = list(notes)
         tj = jv[jr, 0]
         jloc = Locator(name, jl[jr], "joints ")
@@ -583,12 +660,13 @@ def read(
                     count=int(tj.size),
                 )
             )
-        joints_ok = finite_rows(q[jr])
+        joints_ok, j_notes = value_validity({"q": q[jr]}, jloc, robot)
+        covered = covered & np.isfinite(wj).all(axis=1)
         valid = joints_ok & covered
+        run_notes.extend(j_notes)
+        run_notes.extend(f_notes)
         for note in (
             invalid_note(covered, jloc, "no valid force sample around the joint stamp"),
-            invalid_note(joints_ok, jloc, "NaN/Inf joint values"),
-            _bad_force_note(w[fr], floc),
             gap_note(tj, jloc, pj),
             gap_note(fv[fr, 0], floc, pf),
         ):
@@ -610,22 +688,6 @@ def read(
             )
         )
     return logs
-
-
-def _bad_force_note(wrench: NDArray[np.float64], loc: Locator) -> Note | None:
-    bad = np.flatnonzero(~finite_rows(wrench))
-    if bad.size == 0:
-        return None
-    return Note(
-        kind="invalid",
-        message=(
-            f"{loc.path}: {bad.size} force sample(s) with NaN/Inf values not "
-            "used for the "
-            f"alignment, at {loc.places(bad)}"
-        ),
-        line=loc.line(int(bad[0])),
-        count=int(bad.size),
-    )
 
 
 _READER_KEYS = {"palsjo", "robot", "alignment"}

@@ -7,7 +7,10 @@ to ``robot.joint_names``), the wrench from a
 frame S with the robot model). The wrench is aligned onto the joint stamps:
 zero-phase low-pass (anti-alias) if it is faster, then linear interpolation.
 Messages are decoded one by one with ``mcap_ros2``, since foreign bags vary in
-layout. Topics, frames and time handling: ``docs/formats/ros2.md``.
+layout. A bag cut short (no summary or footer: the recorder was killed) is read
+up to its last complete message, with a warning naming the byte offset where it
+stops being readable (``ReadOptions.strict`` refuses it instead). Topics,
+frames and time handling: ``docs/formats/ros2.md``.
 """
 
 from __future__ import annotations
@@ -15,7 +18,9 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import io
+import os
 import re
+import struct
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -26,6 +31,7 @@ from numpy.typing import NDArray
 
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
+from surfid.io.text import shorten, snippet
 from surfid.robot import forward_kinematics, tcp2sensor, transform_wrench
 from surfid.robot.model import RobotModel
 from surfid.session import Note, ProbeLog
@@ -98,14 +104,14 @@ def read(path: Path, robot: RobotModel, options: ReadOptions) -> list[ProbeLog]:
         Not MCAP, no usable JointState/WrenchStamped topic, a robot joint
         missing from the messages, an unknown wrench frame, or damage.
     """
-    from surfid.io.runs import Locator, build_logs
+    from surfid.io.runs import Locator, build_logs, value_validity
 
     path = Path(path)
     files = _bag_files(path)
     notes: list[Note] = []
-    joints, ref, wrench, info = _decode(path, files, robot, notes)
+    joints, ref, wrench, info = _decode(path, files, robot, notes, options)
     t0 = joints.stamp_ns[0]
-    tj = (np.array(joints.stamp_ns, np.int64) - t0) / 1e9
+    tj = _seconds(joints.stamp_ns, t0, path, joints.topic)
     q = np.array(joints.rows, dtype=np.float64)
     qd = np.array(joints.vel, dtype=np.float64) if joints.vel else None
     tau = None
@@ -121,17 +127,25 @@ def read(path: Path, robot: RobotModel, options: ReadOptions) -> list[ProbeLog]:
                 ),
             )
         )
-    tw = (np.array(wrench.stamp_ns, np.int64) - t0) / 1e9
+    tw = _seconds(wrench.stamp_ns, t0, path, wrench.topic)
     w = np.array(wrench.rows, dtype=np.float64).reshape(-1, 6)
     frames = np.array(wrench.frames, dtype=object)
     keep = _monotonic(tw, path, wrench.topic, options, notes)
     tw, w, frames = tw[keep], w[keep], frames[keep]
     w = _to_sensor(w, frames, wrench.topic, tw, tj, q, robot, path, notes)
+    # implausible wrenches (NaN/Inf, beyond the sensor range) are not aligned:
+    # the anti-alias filter would spread them onto good samples
+    w_ok, w_notes = value_validity(
+        {"wrench": w}, Locator(str(path), None, f"{wrench.topic} "), robot,
+        action="not used for the alignment",
+    )
+    notes.extend(w_notes)
+    w = np.where(w_ok[:, None], w, np.nan)
     w_j, align_notes = _align(tj, tw, w, path, wrench.topic)
     notes.extend(align_notes)
     q_ref = None
     if ref is not None:
-        tr = (np.array(ref.stamp_ns, np.int64) - t0) / 1e9
+        tr = _seconds(ref.stamp_ns, t0, path, ref.topic)
         qr = np.array(ref.rows, dtype=np.float64)
         keep = _monotonic(tr, path, ref.topic, options, notes)
         tr, qr = tr[keep], qr[keep]
@@ -180,6 +194,7 @@ def read(path: Path, robot: RobotModel, options: ReadOptions) -> list[ProbeLog]:
         provenance=provenance,
         meta=meta,
         notes=notes,
+        robot=robot,
     )
 
 
@@ -191,6 +206,11 @@ def _bag_files(path: Path) -> list[Path]:
     if not path.is_dir():
         return [path]
     meta = path / "metadata.yaml"
+    if meta.exists() and not meta.is_file():  # a named pipe would block the read
+        raise LogFormatError(
+            "metadata.yaml is not a regular file: expected a ROS 2 bag directory",
+            path=path,
+        )
     try:
         text = meta.read_text(encoding="utf-8", errors="replace")
     except OSError as err:
@@ -240,14 +260,17 @@ def _sha256(path: Path, files: list[Path]) -> str:
     return h.hexdigest()
 
 
-def _decode(path: Path, files: list[Path], robot: RobotModel, notes: list[Note]):
+def _decode(path: Path, files: list[Path], robot: RobotModel, notes: list[Note],
+            options: ReadOptions | None = None):
     series: dict[str, _Series] = {}
     info: dict[str, Any] = {"profile": "", "library": ""}
     chosen: tuple[str, str | None, str] | None = None
+    strict = bool(getattr(options, "strict", False))
     for file in files:
         try:
             with open(file, "rb") as f:
-                chosen = _decode_file(f, file, robot, series, info, chosen)
+                chosen = _decode_file(f, file, robot, series, info, chosen,
+                                      strict=strict, notes=notes)
         except LogFormatError:
             raise
         except IsADirectoryError as err:
@@ -290,15 +313,22 @@ def _decode(path: Path, files: list[Path], robot: RobotModel, notes: list[Note])
     return joints, ref, wrench, info
 
 
-def _decode_file(f, file: Path, robot, series, info, chosen):
+def _decode_file(f, file: Path, robot, series, info, chosen, *, strict: bool = False,
+                 notes: list[Note] | None = None):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
+    from surfid._mcap import is_complete
 
     head = f.read(8)
     if head != MAGIC:
         raise LogFormatError(
             f"expected an MCAP file (magic {MAGIC!r}), found {head!r}", path=file
         )
+    size = os.fstat(f.fileno()).st_size
+    if not is_complete(f, size):  # no footer: the recorder stopped mid-write
+        return _decode_cut_file(f, file, size, robot, series, info, chosen,
+                                strict=strict, notes=notes)
     f.seek(0)
     factory = DecoderFactory()
     reader = make_reader(f, decoder_factories=[factory])
@@ -308,6 +338,18 @@ def _decode_file(f, file: Path, robot, series, info, chosen):
     if chosen is None:
         chosen = _choose(channels, file)
     wanted = [t for t in chosen if t]
+    _decoders(channels, wanted, factory, file)
+    f.seek(0)
+    for k, (_, channel, message, msg) in enumerate(
+        reader.iter_decoded_messages(topics=wanted, log_time_order=True)
+    ):
+        _take(series, channel.topic, msg, int(message.log_time), chosen, robot, file, k)
+    return chosen
+
+
+def _decoders(channels, wanted: list[str], factory, file: Path) -> dict[str, Any]:
+    """The CDR decoder of every wanted topic; LogFormatError for other encodings."""
+    out = {}
     for topic in wanted:
         schema_name, schema_enc, msg_enc, schema = channels[topic]
         if msg_enc != "cdr" or schema_enc != "ros2msg":
@@ -319,29 +361,106 @@ def _decode_file(f, file: Path, robot, series, info, chosen):
         # parse the schema once here (the parser prints to stderr on errors)
         with contextlib.redirect_stderr(io.StringIO()):
             try:
-                factory.decoder_for(msg_enc, schema)
+                out[topic] = factory.decoder_for(msg_enc, schema)
             except Exception as err:  # the .msg parser raises anything
                 raise LogFormatError(
                     f"topic {topic}: cannot parse its {schema_name} schema "
                     f"({type(err).__name__}: {err}); expected a ROS 2 .msg definition",
                     path=file,
                 ) from err
+    return out
+
+
+def _take(series, topic: str, msg, log_ns: int, chosen, robot, file: Path, k: int) -> None:
+    """Append decoded message ``k`` (of the wanted topics, in log-time order)."""
     jt, _, wt = chosen
-    f.seek(0)
-    for k, (_, channel, message, msg) in enumerate(
-        reader.iter_decoded_messages(topics=wanted, log_time_order=True)
-    ):
-        topic = channel.topic
-        s = series.setdefault(topic, _Series(topic))
-        stamp = msg.header.stamp
-        s.stamp_ns.append(int(stamp.sec) * 10**9 + int(stamp.nanosec))
-        s.log_ns.append(int(message.log_time))
-        if topic == wt:
-            fo, to = msg.wrench.force, msg.wrench.torque
-            s.rows.append([fo.x, fo.y, fo.z, to.x, to.y, to.z])
-            s.frames.append(msg.header.frame_id)
-        else:
-            _joint_row(s, msg, robot, file, topic, k, with_extra=topic == jt)
+    s = series.setdefault(topic, _Series(topic))
+    stamp = msg.header.stamp
+    s.stamp_ns.append(int(stamp.sec) * 10**9 + int(stamp.nanosec))
+    s.log_ns.append(log_ns)
+    if topic == wt:
+        fo, to = msg.wrench.force, msg.wrench.torque
+        s.rows.append([fo.x, fo.y, fo.z, to.x, to.y, to.z])
+        s.frames.append(msg.header.frame_id)
+    else:
+        _joint_row(s, msg, robot, file, topic, k, with_extra=topic == jt)
+
+
+def _decode_cut_file(f, file: Path, size: int, robot, series, info, chosen, *,
+                     strict: bool, notes: list[Note] | None):
+    """A bag without footer (cut short): its complete messages, like ``mcap recover``.
+
+    Records are read front to back (:func:`surfid._mcap.salvage_mcap`): every
+    complete chunk, and of the chunk cut short the messages its compression
+    frame yields. A warning note names the byte offset where the file stops
+    being readable; ``strict`` refuses the file instead.
+    """
+    from mcap.records import Schema
+    from mcap_ros2.decoder import DecoderFactory
+
+    from surfid._mcap import salvage_mcap
+
+    if strict:
+        sal = salvage_mcap(f, size, decode=False)
+        raise LogFormatError(
+            f"file cut short (no summary or footer): {sal.describe()}; expected a "
+            "complete MCAP file (--strict refuses to recover it)",
+            path=file,
+        )
+    kinds = JOINT_STATE_TYPES + WRENCH_TYPES
+    kept: list[tuple[int, int, bytes]] = []  # (log time, channel id, CDR data)
+
+    def on_stream(raw, offsets, sal) -> None:
+        for cid, offs in offsets.items():
+            ch = sal.channels.get(cid)
+            if ch is None or sal.schemas.get(ch[1], ("",))[0] not in kinds:
+                continue
+            for off in offs:
+                length, = struct.unpack_from("<Q", raw, off + 1)
+                log_ns, = struct.unpack_from("<Q", raw, off + 15)
+                kept.append((log_ns, cid, bytes(raw[off + 31 : off + 9 + length])))
+
+    sal = salvage_mcap(f, size, on_stream)
+    if sal.header is not None:
+        info["profile"], info["library"] = sal.header
+    channels: dict[str, tuple[str, str, str, Any]] = {}
+    for cid, (topic, sid, enc, _) in sal.channels.items():
+        name, senc, data = sal.schemas.get(sid, ("", "", b""))
+        channels[topic] = (name, senc, enc, Schema(id=sid, name=name, encoding=senc,
+                                                   data=data))
+    if not kept:
+        raise LogFormatError(
+            f"damaged or not a ROS 2 MCAP file: no summary or footer, {sal.describe()}; "
+            "no complete JointState or WrenchStamped message before that: nothing to "
+            "recover",
+            path=file,
+        )
+    if chosen is None:
+        chosen = _choose(channels, file)
+    wanted = [t for t in chosen if t]
+    decoders = _decoders(channels, wanted, DecoderFactory(), file)
+    topic_of = {cid: ch[0] for cid, ch in sal.channels.items()}
+    kept.sort(key=lambda m: m[0])  # stable: file order among equal log times
+    first = last = None
+    k = 0
+    for log_ns, cid, data in kept:
+        topic = topic_of[cid]
+        if topic not in decoders:
+            continue
+        _take(series, topic, decoders[topic](data), log_ns, chosen, robot, file, k)
+        first = log_ns if first is None else first
+        last = log_ns
+        k += 1
+    if notes is not None:
+        span = "" if first is None else f" over {(last - first) / 1e9:.3f} s of log time"
+        notes.append(Note(
+            kind="warning",
+            message=(f"{file}: file cut short (no summary or footer; the recorder stopped "
+                     f"mid-write?): {sal.describe()}; recovered {k} complete messages of "
+                     f"{', '.join(wanted)}{span}; what followed is lost (its amount is "
+                     "unknown without the summary)"),
+            count=k,
+        ))
     return chosen
 
 
@@ -381,7 +500,8 @@ def _choose(channels, file: Path) -> tuple[str, str | None, str]:
     def pick(cands: list[str], preferred: tuple[str, ...], kind: str) -> str:
         if not cands:
             raise LogFormatError(
-                f"no {kind} topic: expected one; found {listing or 'no topics'}",
+                f"no {kind} topic: expected one; found "
+                f"{shorten(listing, 200) or 'no topics'}",
                 path=file,
             )
         for p in preferred:
@@ -422,7 +542,9 @@ def _joint_row(
         if missing:
             raise LogFormatError(
                 f"topic {topic}, message {k}: joint {missing[0]!r} of robot "
-                f"{robot.name!r} missing; the message names {list(names)}, expected "
+                f"{robot.name!r} missing; the message names "
+                f"{shorten(str(list(names)))}, "
+                "expected "
                 "all "
                 f"of {list(robot.joint_names)}",
                 path=file,
@@ -446,6 +568,26 @@ def _joint_row(
 
 # ---------------------------------------------------------------------------
 # Time, frames and alignment
+
+
+def _seconds(stamps: list[int], t0: int, path: Path, topic: str) -> NDArray[np.float64]:
+    """Stamps [ns] as seconds after ``t0``, refusing values no int64 can hold.
+
+    Log times are unsigned 64-bit in MCAP; a damaged one may exceed int64.
+    (Stamps too far from ``t0`` for ROS time are refused afterwards by the
+    shared rule, :func:`surfid.io.runs.usable_time`.)
+    """
+    if not stamps:
+        return np.zeros(0)
+    lo, hi = min(stamps), max(stamps)
+    if lo < -(2**63) or hi >= 2**63 or hi - t0 >= 2**63 or lo - t0 < -(2**63):
+        k = stamps.index(hi if hi - t0 >= 2**63 or hi >= 2**63 else lo)
+        raise LogFormatError(
+            f"topic {topic}: message {k} has stamp {stamps[k]} ns, beyond the range "
+            "of a signed 64-bit nanosecond count: expected ROS time",
+            path=path,
+        )
+    return (np.array(stamps, np.int64) - t0) / 1e9
 
 
 def _monotonic(t, path: Path, topic: str, options: ReadOptions, notes: list[Note]):
@@ -491,7 +633,7 @@ def _frame2sensor(robot: RobotModel, frame: str) -> NDArray[np.float64] | None:
         return None
     known = ", ".join(SENSOR_FRAMES + FLANGE_FRAMES + TCP_FRAMES + BASE_FRAMES)
     raise ValueError(
-        f"frame_id {frame!r} is not a known frame: expected one of {known}"
+        f"frame_id {snippet(frame)} is not a known frame: expected one of {known}"
     )
 
 
@@ -570,7 +712,10 @@ def _align(tj, tw, w, path: Path, topic: str) -> tuple[NDArray[np.float64], list
     period_j = nominal_period(stamps)
     if not np.isfinite(period_j):
         period_j = nominal_period(tw)
-    on_stamps, _, method = align_force(stamps, tw, w, period_j, nominal_period(tw))
+    try:
+        on_stamps, _, method = align_force(stamps, tw, w, period_j, nominal_period(tw))
+    except ValueError as err:
+        raise LogFormatError(f"topic {topic}: cannot align: {err}", path=path) from err
     out = np.empty((tj.shape[0], 6))
     out[order] = on_stamps[inverse]
     notes = [Note(kind="info", message=f"{path}: {topic} aligned: {method}")]

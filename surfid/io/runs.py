@@ -12,9 +12,12 @@ nothing is merged silently. See ``docs/formats/adding-a-reader.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,8 +27,47 @@ from surfid.io.base import ReadOptions
 from surfid.io.text import list_lines
 from surfid.session import Note, ProbeLog
 
+if TYPE_CHECKING:
+    from surfid.robot.model import RobotModel
+
 GAP_FACTOR = 1.5
 """A step longer than this many nominal periods is a gap (lost samples)."""
+
+MAX_TIME_S = float(2**31 - 1)
+"""Largest magnitude of a time stamp [s] a reader accepts (about 68 years).
+
+ROS 2 time (``builtin_interfaces/msg/Time``, in session files and
+``scene.mcap``) counts whole seconds in an int32, so stamps beyond ±(2^31 - 1)
+s from t = 0 cannot be stored, and their nanoseconds would not fit an int64
+either. Stamps since the start of a log and Unix times up to 2038 are inside.
+A finite stamp outside is an error naming its line, or with
+``time_repair="repair"`` the sample is dropped (a ``repair`` note)."""
+
+MIN_RUN_SAMPLES = 3
+"""Fewest samples a run made by splitting the time stamps may have.
+
+A split (``split_runs`` or ``time_repair="split"``) that leaves a shorter
+run is refused: stamps in reverse or shuffled order are not runs cut by
+restarts, and thousands of one-sample runs would take minutes to write."""
+
+MAX_SPLIT_RUNS = 100
+"""Most runs one file may be split into (more is refused, as above)."""
+
+JOINT_LIMIT_MARGIN = math.pi / 2
+"""How far [rad] (90°) beyond a joint limit of the robot description a logged
+joint angle (measured or reference) may lie before the sample is flagged
+invalid: encoders read a little past soft limits, a value this far off is a
+corrupted number. A joint without limits (infinite ones) is held to
+:data:`MAX_UNLIMITED_JOINT` instead."""
+
+MAX_UNLIMITED_JOINT = 1.0e4
+"""Largest |angle| [rad] (about 1600 turns) a logged joint without limits may
+read before the sample is flagged invalid: no multi-turn joint gets near it, a
+corrupted number (the fuzz suite's 9e27 rad on the unlimited joint 3) does."""
+
+PERIOD_TOLERANCE = 10.0
+"""A declared sample period further than this factor from the median time step
+is not believed: the median step is used, with a warning note."""
 
 Rows = slice | NDArray[np.int64]
 
@@ -123,6 +165,124 @@ def finite_time(
     return ok, [note]
 
 
+def usable_time(
+    t: NDArray[np.float64], loc: Locator, options: ReadOptions
+) -> tuple[NDArray[np.bool_] | None, list[Note]]:
+    """Rows whose time stamp can be placed in time (``None`` if all can), with notes.
+
+    Stamps that are NaN/Inf are dropped (:func:`finite_time`). Finite stamps
+    whose magnitude exceeds :data:`MAX_TIME_S` raise :class:`LogFormatError`
+    naming the first such line, or with ``time_repair="repair"`` are dropped
+    with a ``repair`` note: the one rule every reader applies, so that every
+    command refuses such stamps before doing any work.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Time stamps [s] as parsed.
+    loc : Locator
+        Where each row is.
+    options : ReadOptions
+
+    Returns
+    -------
+    keep : ndarray of bool, shape (n,), or None
+    notes : list of Note
+
+    Examples
+    --------
+    >>> from surfid.io.base import ReadOptions
+    >>> keep, notes = usable_time(np.array([0.0, 1e300, 0.01]), Locator("x.mat"),
+    ...                           ReadOptions(time_repair="repair"))
+    >>> keep.tolist(), notes[0].kind
+    ([True, False, True], 'repair')
+    """
+    keep, notes = finite_time(t, loc)
+    with np.errstate(invalid="ignore"):
+        far = np.abs(t) > MAX_TIME_S
+    far &= np.isfinite(t)
+    if not far.any():
+        return keep, notes
+    bad = np.flatnonzero(far)
+    row = int(bad[0])
+    limit = f"±{MAX_TIME_S:.0f} s from t = 0 (ROS time: int32 seconds, up to 2038)"
+    if options.time_repair != "repair":
+        more = ""
+        if bad.size > 1:
+            more = f" ({bad.size} such stamps, at {loc.places(bad)})"
+        raise LogFormatError(
+            f"{loc.at(row)}{loc.label}time stamp {t[row]:.6g} s is outside {limit}"
+            f"{more}: expected seconds since the start of the log or since 1970; "
+            "pass time_repair='repair' (--time-repair repair) to drop such samples",
+            path=loc.path,
+            line=loc.line(row),
+        )
+    notes.append(
+        Note(
+            kind="repair",
+            message=(
+                f"{loc.path}: dropped {bad.size} {loc.label}sample(s) whose time stamp "
+                f"is outside {limit} (time_repair='repair'), at {loc.places(bad)}"
+            ),
+            line=loc.line(row),
+            count=int(bad.size),
+        )
+    )
+    ok = ~far if keep is None else keep & ~far
+    return ok, notes
+
+
+def checked_period(
+    t: NDArray[np.float64],
+    declared: float | None,
+    loc: Locator,
+    line: int | None = None,
+) -> tuple[float, list[Note]]:
+    """The nominal period [s], distrusting a declared one far from the data.
+
+    The declared period is used when it is within :data:`PERIOD_TOLERANCE`
+    of the median time step; otherwise (``period=1e300``) the median step is
+    used and a ``warning`` note says so. See :func:`nominal_period`.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Finite time stamps [s].
+    declared : float or None
+        From the header.
+    loc : Locator
+        For the note.
+    line : int, optional
+        Line of the declaration.
+
+    Examples
+    --------
+    >>> p, notes = checked_period(np.arange(10) * 0.005, 1e300, Locator("x.plog"))
+    >>> round(p, 6), notes[0].kind
+    (0.005, 'warning')
+    """
+    measured = nominal_period(t)
+    period = nominal_period(t, declared)
+    if (
+        declared is None
+        or not np.isfinite(measured)
+        or period == measured
+        or measured / PERIOD_TOLERANCE <= period <= measured * PERIOD_TOLERANCE
+    ):
+        return period, []
+    where = loc.path if line is None else f"{loc.path}:{line}"
+    note = Note(
+        kind="warning",
+        message=(
+            f"{where}: {loc.label}declared sample period {declared:.6g} s is more than "
+            f"{PERIOD_TOLERANCE:g} times off the median time step {measured:.6g} s; "
+            "the median step is used"
+        ),
+        line=line,
+    )
+    return measured, [note]
+
+
 def split_time(
     t: NDArray[np.float64],
     loc: Locator,
@@ -179,6 +339,8 @@ def split_time(
         if d[i] < 0 and t[row] <= t[starts[-1]] + half and row - starts[-1] >= 2:
             restarts.append(row)
             starts.append(row)
+    if len(starts) > MAX_SPLIT_RUNS and split_restarts:  # refuse before the work
+        _check_split([slice(a, b) for a, b in itertools.pairwise([*starts, n])], loc)
     if restarts and not split_restarts:
         row = restarts[0]
         raise LogFormatError(
@@ -267,7 +429,45 @@ def split_time(
                 count=len(cuts),
             )
         )
+    _check_split(runs, loc)
     return runs, notes
+
+
+def _size(rows: Rows) -> int:
+    return rows.stop - rows.start if isinstance(rows, slice) else int(rows.shape[0])
+
+
+def _first(rows: Rows) -> int:
+    return rows.start if isinstance(rows, slice) else int(rows[0])
+
+
+def _check_split(runs: list[Rows], loc: Locator) -> None:
+    """Refuse a split into too many runs or runs too short to be runs."""
+    if len(runs) < 2:
+        return
+    short = [r for r in runs if _size(r) < MIN_RUN_SAMPLES]
+    hint = (
+        "the time stamps are out of order (reversed or shuffled?), not runs cut by "
+        f"restarts: expected at most {MAX_SPLIT_RUNS} runs of at least "
+        f"{MIN_RUN_SAMPLES} samples each; check the file's time column"
+    )
+    if short:
+        starts = np.array([_first(r) for r in short], dtype=np.int64)
+        raise LogFormatError(
+            f"{loc.label}splitting the time stamps would make {len(runs)} runs, "
+            f"{len(short)} of them with fewer than {MIN_RUN_SAMPLES} samples "
+            f"(starting at {loc.places(starts)}): {hint}",
+            path=loc.path,
+            line=loc.line(int(starts[0])),
+        )
+    if len(runs) > MAX_SPLIT_RUNS:
+        starts = np.array([_first(r) for r in runs[1:]], dtype=np.int64)
+        raise LogFormatError(
+            f"{loc.label}splitting the time stamps would make {len(runs)} runs, more "
+            f"than {MAX_SPLIT_RUNS} (new runs at {loc.places(starts)}): {hint}",
+            path=loc.path,
+            line=loc.line(int(starts[0])),
+        )
 
 
 def gap_note(t: NDArray[np.float64], loc: Locator, period: float) -> Note | None:
@@ -289,12 +489,15 @@ def gap_note(t: NDArray[np.float64], loc: Locator, period: float) -> Note | None
     if gaps.size == 0:
         return None
     big = int(gaps[np.argmax(d[gaps])])
-    lost = int(np.sum(np.round(d[gaps] / period)) - gaps.size)
+    with np.errstate(over="ignore", invalid="ignore"):
+        lost_f = float(np.sum(np.round(d[gaps] / period)) - gaps.size)
+    # beyond 2**53 a count of samples means nothing (and inf has no int)
+    lost = f"about {int(lost_f)}" if lost_f < 2.0**53 else f"more than {2.0**53:.3g}"
     return Note(
         kind="gap",
         message=(
             f"{loc.path}: {gaps.size} {loc.label}time gap(s) longer than "
-            f"{GAP_FACTOR} x {period:.6g} s (about {lost} lost samples); largest "
+            f"{GAP_FACTOR} x {period:.6g} s ({lost} lost samples); largest "
             f"{d[big]:.6g} s, after {loc.where(big)}; gaps after "
             f"{loc.places(gaps)}"
         ),
@@ -319,6 +522,182 @@ def invalid_note(
         line=loc.line(int(bad[0])),
         count=int(bad.size),
     )
+
+
+COLUMN_LABELS: dict[str, tuple[str, ...]] = {
+    "q": tuple(f"q{i}" for i in range(1, 7)),
+    "q_ref": tuple(f"qr{i}" for i in range(1, 7)),
+    "qd": tuple(f"qd{i}" for i in range(1, 7)),
+    "tau": tuple(f"tau{i}" for i in range(1, 7)),
+    "wrench": ("fx", "fy", "fz", "mx", "my", "mz"),
+}
+"""Names of the columns of each :class:`ProbeLog` field, for the notes."""
+
+MAX_COLUMNS_LISTED = 6
+"""Columns named in one ``invalid`` note (the rest are counted)."""
+
+
+def value_validity(
+    columns: Mapping[str, NDArray[np.float64] | None],
+    loc: Locator,
+    robot: RobotModel | None = None,
+    *,
+    action: str = "kept with valid=False",
+) -> tuple[NDArray[np.bool_], list[Note]]:
+    """Which samples hold only plausible values, with one note per reason.
+
+    A sample is invalid if any of its values is NaN/Inf, if a force
+    component exceeds the sensor's range (``robot.sensor.force_range``, the
+    robot file's ``sensor.range_N``) or a moment component its moment range
+    (``sensor.range_Nm``), or if a measured or reference joint angle lies
+    more than :data:`JOINT_LIMIT_MARGIN` outside the robot's joint limits.
+    Each reason gets one ``"invalid"`` note naming the first lines (or
+    samples), the count and the columns concerned (never one note per
+    sample).
+
+    Parameters
+    ----------
+    columns : mapping
+        ``ProbeLog`` field name (``"q"``, ``"wrench"``, ``"q_ref"``, ``"qd"``,
+        ``"tau"``) -> array (n, 6) in SI, or None.
+    loc : Locator
+        Where each row is.
+    robot : RobotModel, optional
+        Ranges and limits; without it only NaN/Inf are flagged.
+    action : str
+        What happens to such samples, for the notes.
+
+    Returns
+    -------
+    valid : ndarray of bool, shape (n,)
+    notes : list of Note
+
+    Examples
+    --------
+    >>> from surfid.robot import load_robot
+    >>> w = np.zeros((3, 6)); w[1, 2] = 1e308; w[2, 0] = np.nan
+    >>> robot = load_robot("irb2000")
+    >>> valid, notes = value_validity({"wrench": w}, Locator("x.mat"), robot)
+    >>> valid.tolist()
+    [True, False, False]
+    >>> print(notes[1].message.split(", kept")[0])
+    x.mat: 1 sample(s) flagged invalid (force beyond the sensor range ±400 N)
+    >>> print(notes[1].message.split("; ")[1])
+    column(s) fz (1, first at sample 1)
+    """
+    present = {k: v for k, v in columns.items() if v is not None}
+    if not present:
+        raise ValueError("value_validity: expected at least one array")
+    n = next(iter(present.values())).shape[0]
+    checks: dict[str, list[tuple[str, NDArray[np.bool_]]]] = {}
+
+    def add(why: str, label: str, bad: NDArray[np.bool_]) -> None:
+        if bad.any():
+            checks.setdefault(why, []).append((label, bad))
+
+    with np.errstate(invalid="ignore"):
+        for name, arr in present.items():
+            finite = np.isfinite(arr)
+            for j, label in enumerate(COLUMN_LABELS.get(name, ())):
+                add("NaN/Inf values", label, ~finite[:, j])
+        if robot is not None:
+            w = present.get("wrench")
+            if w is not None:
+                fr, mr = robot.sensor.force_range, robot.sensor.torque_range
+                for j, label in enumerate(COLUMN_LABELS["wrench"]):
+                    rng, unit = (fr, "N") if j < 3 else (mr, "N·m")
+                    kind = "force" if j < 3 else "moment"
+                    add(f"{kind} beyond the sensor range ±{rng:g} {unit}", label,
+                        np.isfinite(w[:, j]) & (np.abs(w[:, j]) > rng))
+            lo = np.where(np.isfinite(robot.limits.minimum),
+                          robot.limits.minimum - JOINT_LIMIT_MARGIN, -MAX_UNLIMITED_JOINT)
+            hi = np.where(np.isfinite(robot.limits.maximum),
+                          robot.limits.maximum + JOINT_LIMIT_MARGIN, MAX_UNLIMITED_JOINT)
+            why = (f"joint angle more than {math.degrees(JOINT_LIMIT_MARGIN):g}° "
+                   f"outside the joint limits (±{MAX_UNLIMITED_JOINT:g} rad without limits)")
+            for name in ("q", "q_ref"):
+                arr = present.get(name)
+                if arr is None:
+                    continue
+                for j, label in enumerate(COLUMN_LABELS[name]):
+                    x = arr[:, j]  # NaN/Inf are reported above, once
+                    add(why, label, np.isfinite(x) & ((x < lo[j]) | (x > hi[j])))
+    valid = np.ones(n, dtype=bool)
+    notes = []
+    for why, cols in checks.items():
+        rows = np.zeros(n, dtype=bool)
+        for _, bad in cols:
+            rows |= bad
+        valid &= ~rows
+        idx = np.flatnonzero(rows)
+        listed = []
+        for label, bad in cols[:MAX_COLUMNS_LISTED]:
+            first = int(np.argmax(bad))
+            at = (f"line {loc.line(first)}" if loc.lines is not None
+                  else f"{loc.label}sample {first}")
+            listed.append(f"{label} ({int(bad.sum())}, first at {at})")
+        if len(cols) > MAX_COLUMNS_LISTED:
+            listed.append(f"and {len(cols) - MAX_COLUMNS_LISTED} more")
+        notes.append(
+            Note(
+                kind="invalid",
+                message=(
+                    f"{loc.path}: {idx.size} {loc.label}sample(s) flagged invalid "
+                    f"({why}), "
+                    f"{action}, at {loc.places(idx)}; column(s) {', '.join(listed)}"
+                ),
+                line=loc.line(int(idx[0])),
+                count=int(idx.size),
+            )
+        )
+    return valid, notes
+
+
+def revalidate(log: ProbeLog, robot: RobotModel, where: str | None = None) -> ProbeLog:
+    """``log`` with :func:`value_validity` applied to its arrays (rows by sample).
+
+    For readers whose samples were checked elsewhere (session files): the
+    samples newly found implausible are flagged invalid, with the notes.
+
+    Parameters
+    ----------
+    log : ProbeLog
+    robot : RobotModel
+    where : str, optional
+        The file named in the notes (default ``log.source``).
+    """
+    valid, notes = value_validity(
+        {"q": log.q, "wrench": log.wrench, "q_ref": log.q_ref, "qd": log.qd,
+         "tau": log.tau},
+        Locator(where or log.source),
+        robot,
+    )
+    before = np.asarray(log.valid, bool)
+    if not (before & ~valid).any():  # nothing that was valid is flagged now
+        return log
+    return dataclasses.replace(
+        log, valid=before & valid, notes=log.notes + tuple(notes)
+    )
+
+
+def check_time(log: ProbeLog, options: ReadOptions, where: str) -> ProbeLog:
+    """``log`` with the time-stamp rule of :func:`usable_time` applied.
+
+    For readers whose stamps were checked elsewhere (session files, whose
+    time origin comes from their metadata): stamps outside
+    :data:`MAX_TIME_S` raise :class:`LogFormatError` naming the sample, or
+    with ``time_repair="repair"`` are dropped with a note.
+    """
+    keep, notes = usable_time(log.t, Locator(where), options)
+    if keep is None:
+        return log
+    if not keep.any():
+        raise LogFormatError(
+            "no sample has a usable time stamp: expected finite times within "
+            f"±{MAX_TIME_S:.0f} s of the time origin",
+            path=where,
+        )
+    return log.select(keep).with_notes(*notes)
 
 
 def finite_rows(*arrays: NDArray[np.float64] | None) -> NDArray[np.bool_]:
@@ -348,8 +727,9 @@ def build_logs(
     provenance: Mapping[str, str],
     meta: Mapping[str, str],
     notes: list[Note],
+    robot: RobotModel | None = None,
 ) -> list[ProbeLog]:
-    """Check the time stamps and build one :class:`ProbeLog` per run.
+    """Check the time stamps and values and build one :class:`ProbeLog` per run.
 
     Parameters
     ----------
@@ -370,6 +750,9 @@ def build_logs(
         Header metadata.
     notes : list of Note
         File-level notes (repairs, skips ...), attached to every run.
+    robot : RobotModel, optional
+        Sensor ranges and joint limits for :func:`value_validity` (without
+        it only NaN/Inf values flag a sample invalid).
 
     Returns
     -------
@@ -385,7 +768,7 @@ def build_logs(
         raise LogFormatError(
             "no data samples: expected at least one data line", path=loc.path
         )
-    keep, t_notes = finite_time(t, loc)
+    keep, t_notes = usable_time(t, loc, options)
     cols = {"q": q, "wrench": wrench, "q_ref": q_ref, "qd": qd, "tau": tau}
     if keep is not None:
         t = t[keep]
@@ -393,12 +776,13 @@ def build_logs(
         loc = loc.take(keep)
         if t.shape[0] == 0:
             raise LogFormatError(
-                "no sample has a finite time stamp: expected numbers in the t column",
+                "no sample has a usable time stamp: expected finite numbers within "
+                f"±{MAX_TIME_S:.0f} s in the t column",
                 path=loc.path,
             )
-    period = nominal_period(t, declared_period)
+    period, p_notes = checked_period(t, declared_period, loc)
     runs, s_notes = split_time(t, loc, options, period)
-    file_notes = [*notes, *t_notes, *s_notes]
+    file_notes = [*notes, *t_notes, *p_notes, *s_notes]
     logs = []
     for k, rows in enumerate(runs):
         run_notes = list(file_notes)
@@ -415,12 +799,11 @@ def build_logs(
                     count=int(tr.shape[0]),
                 )
             )
-        valid = finite_rows(
-            sub["q"], sub["wrench"], sub["q_ref"], sub["qd"], sub["tau"]
-        )
-        for note in (invalid_note(valid, rloc), gap_note(tr, rloc, period)):
-            if note is not None:
-                run_notes.append(note)
+        valid, v_notes = value_validity(sub, rloc, robot)
+        run_notes.extend(v_notes)
+        gap = gap_note(tr, rloc, period)
+        if gap is not None:
+            run_notes.append(gap)
         logs.append(
             ProbeLog(
                 t=tr,

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,8 +35,14 @@ chunks in flight cost little memory."""
 MAX_LINE_BYTES = 1 << 26
 """A "line" longer than this (64 MiB) means the file is not a text log."""
 
-SNIPPET_CHARS = 60
-"""Characters of an offending line quoted in error messages."""
+SNIPPET_CHARS = 80
+"""Characters of an offending line (or value) quoted in error messages: a
+10 MB line is quoted by its first 80 characters, never whole."""
+
+HEADER_FALLBACK = "latin-1"
+"""Encoding of header text that is not UTF-8 (ISO 8859-1, which decodes every
+byte): old lab PCs typed operator names such as "Pålsjö" in it. Data lines
+are numbers and need no decoding."""
 
 
 def open_binary(path: str | os.PathLike[str]) -> BinaryIO:
@@ -193,20 +198,75 @@ def iter_lines(chunk: bytes, first_line: int) -> Iterator[tuple[int, bytes]]:
     return zip(range(first_line, first_line + len(parts)), parts, strict=True)
 
 
-def snippet(line: bytes | str) -> str:
-    r"""A short, printable quotation of a line for an error message.
+def shorten(text: bytes | str, limit: int = SNIPPET_CHARS) -> str:
+    r"""``text`` stripped and cut to ``limit`` characters (then ``" ..."``).
+
+    The one helper every reader uses to put file content into a message.
+    Bytes that are not UTF-8 are shown as ``\xNN`` escapes; only the first
+    ``4 * limit`` bytes are ever decoded, so a 10 MB line costs nothing.
+
+    Examples
+    --------
+    >>> shorten("x" * 100, 5)
+    'xxxxx ...'
+    """
+    if isinstance(text, bytes):
+        text = text[: 4 * limit + 8].decode("utf-8", errors="backslashreplace")
+    elif len(text) > 4 * limit + 8:
+        text = text[: 4 * limit + 8]
+    text = text.strip()
+    if len(text) > limit:
+        text = text[:limit] + " ..."
+    return text
+
+
+def snippet(line: bytes | str, limit: int = SNIPPET_CHARS) -> str:
+    r"""A short, printable quotation of a line (or a value) for an error message.
+
+    At most :data:`SNIPPET_CHARS` characters are quoted (see :func:`shorten`).
 
     Examples
     --------
     >>> print(snippet(b"0.1 0.2 \xff\r"))
     '0.1 0.2 \\xff'
+    >>> len(snippet(b"1 " * 5_000_000)) < 100
+    True
     """
-    if isinstance(line, bytes):
-        line = line.decode("utf-8", errors="backslashreplace")
-    line = line.strip()
-    if len(line) > SNIPPET_CHARS:
-        line = line[:SNIPPET_CHARS] + " ..."
-    return repr(line)
+    return repr(shorten(line, limit))
+
+
+def decode_header(raw: bytes) -> tuple[str, bool]:
+    """Header text as a string: UTF-8, else :data:`HEADER_FALLBACK` (Latin-1).
+
+    Returns the text and whether the fallback was used (the readers record
+    that in a note naming the lines).
+
+    Examples
+    --------
+    >>> decode_header("Pålsjö".encode("latin-1"))
+    ('Pålsjö', True)
+    >>> decode_header("Pålsjö".encode("utf-8"))
+    ('Pålsjö', False)
+    """
+    try:
+        return raw.decode("utf-8"), False
+    except UnicodeDecodeError:
+        return raw.decode(HEADER_FALLBACK), True
+
+
+def fallback_note(path: str, lines: list[int]) -> Note | None:
+    """The ``info`` note for header lines decoded with the fallback, or ``None``."""
+    if not lines:
+        return None
+    return Note(
+        kind="info",
+        message=(
+            f"{path}: {len(lines)} header line(s) not valid UTF-8, decoded as "
+            f"{HEADER_FALLBACK} (ISO 8859-1), at line(s) {list_lines(lines)}"
+        ),
+        line=lines[0],
+        count=len(lines),
+    )
 
 
 def parse_float(token: bytes) -> float:
@@ -293,7 +353,8 @@ def atomic_write(
 
     ``write`` receives a binary file object in the destination's directory;
     when it returns the file is flushed, synced and moved over ``path`` with
-    :func:`os.replace`. If ``write`` raises, the temporary file is removed and
+    :func:`os.replace` (:func:`surfid._files.atomic_writer`, whose permission
+    rule applies). If ``write`` raises, the temporary file is removed and
     ``path`` is left untouched.
 
     Parameters
@@ -303,21 +364,10 @@ def atomic_write(
     write : callable
         ``write(f)`` writes the whole content to ``f``.
     """
-    dest = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{dest.name}.", suffix=".tmp", dir=dest.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, dest)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    from surfid._files import atomic_writer
+
+    with atomic_writer(Path(path)) as f:
+        write(f)
 
 
 @dataclass(frozen=True, slots=True)
@@ -380,8 +430,7 @@ def check_fields(
         except ValueError:
             return None, BadLine(
                 line,
-                f"expected {expected} numbers, field {k + 1} is "
-                f"{tok.decode('utf-8', errors='replace')!r}",
+                f"expected {expected} numbers, field {k + 1} is {snippet(tok)}",
                 text,
                 cut_short=k == expected - 1,
             )

@@ -258,6 +258,9 @@ def _surface_rows(s: Mapping[str, Any]) -> list[tuple[str, str]]:
         rows.append(("point [mm]", "(" + ", ".join(f"{x * 1e3:.2f}" for x in s["point_m"]) + ")"
                      + f" ± {_fmt_mm(fr_se[2])} along the normal"))
         rows.append(("offset n·x [mm]", _pm(s["offset_m"], se.get("offset_m"), 1e3, 3)))
+        flat = _flatness_text(s.get("flatness"))
+        if flat:
+            rows.append(("flatness", flat))
     elif s["kind"] == "cylinder":
         rows.append(("axis direction", "(" + ", ".join(f"{x:.5f}" for x in s["axis_direction"])
                      + f") ± {_fmt_deg(se.get('axis_angle_rad'))}"))
@@ -304,6 +307,21 @@ def _surface_rows(s: Mapping[str, Any]) -> list[tuple[str, str]]:
 
 def _fmt_deg(x: float | None) -> str:
     return "undetermined" if x is None else f"{math.degrees(x):.4f}°"
+
+
+def _flatness_text(flat) -> str:
+    """'flat to X mm (peak to valley), RMS Y mm; rejected: ...' (HTML-escaped)."""
+    if not flat or flat.get("peak_to_valley_m") is None:
+        return ""
+    text = (f"flat to {flat['peak_to_valley_m'] * 1e3:.2f} mm (peak to valley), RMS "
+            f"{flat['rms_m'] * 1e3:.2f} mm")
+    if flat.get("rejected_kind") and flat.get("rejected_radius_m") is not None:
+        text += (f"; best curved alternative rejected: {flat['rejected_kind']} R "
+                 f"{flat['rejected_radius_m']:.2f} m, sagitta "
+                 f"{flat['rejected_sagitta_m'] * 1e3:.2f} mm")
+        if flat.get("floor_m") is not None:
+            text += f" (systematic floor {flat['floor_m'] * 1e3:.2f} mm)"
+    return _e(text)
 
 
 def _fmt_mm(x: float | None) -> str:

@@ -312,8 +312,14 @@ def run_time_offsets(data: FitData, gap: float = 1.0) -> dict[int, float]:
     return offsets
 
 
+MAX_STAMP_S = 2**31 - 1
+"""Latest ROS time [s] a message can carry (``builtin_interfaces/msg/Time.sec``
+is an int32)."""
+
+
 def _ns(t: float) -> int:
-    return max(int(round(t * 1e9)), 0)
+    """ROS time [ns] of ``t`` [s], which :func:`write_scene` has checked."""
+    return min(max(int(round(t * 1e9)), 0), MAX_STAMP_S * 10**9)
 
 
 def write_scene(path: str | Path, report: Mapping[str, Any], data: FitData) -> Path:
@@ -331,6 +337,12 @@ def write_scene(path: str | Path, report: Mapping[str, Any], data: FitData) -> P
     Returns
     -------
     Path
+
+    Raises
+    ------
+    PipelineError
+        The runs, placed one after the other, span more than ROS time can
+        stamp (int32 seconds); nothing is written.
     """
     from mcap_ros2.writer import Writer
 
@@ -341,6 +353,15 @@ def write_scene(path: str | Path, report: Mapping[str, Any], data: FitData) -> P
     if t0 < 0.0:  # ROS time cannot be negative: start the file at the epoch
         t_glob = t_glob - t0
         t0 = 0.0
+    t_end = float(np.nanmax(t_glob)) if t_glob.size else 0.0
+    if not (np.isfinite(t0) and np.isfinite(t_end) and t_end <= MAX_STAMP_S):
+        from surfid.errors import PipelineError
+
+        raise PipelineError(
+            f"{path}: time stamps span {t0:.6g} .. {t_end:.6g} s (runs placed one "
+            f"after the other), beyond ROS time (at most {MAX_STAMP_S} s): cannot write the "
+            "scene; expected time stamps within 68 years"
+        )
     ns0 = _ns(t0)
     with open(path, "wb") as fh:
         writer = Writer(fh)

@@ -37,7 +37,7 @@ __all__ = [
     "validate_report",
 ]
 
-SCHEMA_VERSION = "1.1"
+SCHEMA_VERSION = "1.2"
 """Version of the ``report.json`` layout."""
 
 
@@ -121,6 +121,25 @@ _COMMON_SURFACE = {
     "sigma_n_rad": _num("normal noise per axis used as weight [rad]"),
     "bic": _num("robust BIC of the selected model"),
     "stderr_inflation": _num("factor applied to the covariance for correlated residuals"),
+    "normals_check": {
+        "type": ["object", "null"],
+        "description": "consistency test of the normals against the points (docs/fitting.md)",
+        "required": ["statistic", "dof", "p_value", "tau", "flagged"],
+        "properties": {
+            "statistic": _num("chi-square statistic divided by tau"),
+            "dof": _INT0,
+            "p_value": _num("probability of a larger statistic under consistency"),
+            "tau": _num("autocorrelation time of the distance residuals"),
+            "alpha": _num("size of the test"),
+            "flagged": {"type": "boolean"},
+            "sigma_n_factor": _num("factor on sigma_n in the directions tested"),
+            "statistic_after": _num("statistic after the down-weighting"),
+            "shift": {"type": "object", "additionalProperties": {"type": "number"}},
+            "stderr_before": {"type": "object",
+                              "additionalProperties": {"type": ["number", "null"]}},
+            "systematic": {"type": "boolean"},
+        },
+    },
     "poorly_determined": {"type": "array", "items": _STR},
     "extent": {"$ref": "#/$defs/extent"},
     "frame": {"$ref": "#/$defs/frame"},
@@ -132,12 +151,29 @@ _COMMON_SURFACE = {
 _COMMON_REQUIRED = ["id", "name", "kind", "n_inliers", "rms_m", "stderr", "extent",
                     "poorly_determined", "frame"]
 
+_FLATNESS = {
+    "type": "object",
+    "description": ("Plane: how flat its inliers are, and the best curved alternative that "
+                    "was rejected (docs/fitting.md, 'Systematic floor'). Added in 1.2."),
+    "required": ["peak_to_valley_m", "rms_m"],
+    "properties": {
+        "peak_to_valley_m": _num("largest minus smallest orthogonal residual of the inliers "
+                                 "[m]", True),
+        "rms_m": _num("RMS orthogonal residual of the inliers [m]", True),
+        "rejected_kind": {"enum": ["cylinder", "sphere", None]},
+        "rejected_radius_m": _num("radius of the rejected curved alternative [m]", True),
+        "rejected_sagitta_m": _num("its sagitta over the probed chord [m]", True),
+        "floor_m": _num("the systematic floor the sagitta was weighed against [m]", True),
+    },
+}
+
 _PLANE = {
     "type": "object",
     "required": [*_COMMON_REQUIRED, "normal", "point_m", "offset_m"],
     "properties": {
         **_COMMON_SURFACE,
         "kind": {"const": "plane"},
+        "flatness": {"oneOf": [{"type": "null"}, _FLATNESS]},
         "normal": _vec3("unit normal pointing out of the material, towards the tool"),
         "point_m": _vec3("probed centroid projected onto the plane [m]"),
         "offset_m": _num("offset of n·x = offset [m]"),
@@ -516,6 +552,12 @@ def surface_entry(
         point = centroid - (model.normal @ centroid - model.offset) * model.normal
         entry.update(normal=model.normal.tolist(), point_m=point.tolist(),
                      offset_m=float(model.offset))
+        flat = getattr(fit, "flatness", None)
+        if flat is None:
+            from surfid.fit.result import flatness_of
+
+            flat = flatness_of(model, xi)
+        entry["flatness"] = flat.to_dict()
     elif isinstance(model, Cylinder):
         a = model.axis_direction
         p = model.axis_point + ((centroid - model.axis_point) @ a) * a
@@ -526,6 +568,8 @@ def surface_entry(
     entry["stderr"] = surface_stderr(model, centroid, fit.covariance, fit.frame)
     entry["extent"] = _extent(fit, xi)
     entry["poorly_determined"] = list(fit.poorly_determined)
+    check = getattr(fit, "normals_check", None)
+    entry["normals_check"] = None if check is None else check.to_dict()
     frame = object_frame(model, xi, name=name, covariance=fit.covariance,
                          fit_frame=fit.frame, source=source)
     entry["frame"] = frame.to_dict()

@@ -35,12 +35,19 @@ def robot_to_dict(robot: RobotModel) -> dict:
                    "raw_left_handed": robot.sensor.raw_left_handed,
                    "raw_torque_unit": robot.sensor.raw_torque_unit,
                    "range_N": robot.sensor.force_range,
-                   "reset_joints_rad": lst(robot.sensor.reset_joints)},
+                   "range_Nm": robot.sensor.torque_range,
+                   "reset_joints_rad": lst(robot.sensor.reset_joints),
+                   "noise_force_N": robot.sensor.noise_force,
+                   "noise_torque_Nm": robot.sensor.noise_torque},
         "tool": {"free_length_m": robot.tool.free_length,
                  "spring_constant_N_per_m": robot.tool.spring_constant,
                  "tip_radius_m": robot.tool.tip_radius},
         "payload": {"mass_kg": robot.payload.mass, "cog_m": lst(robot.payload.cog),
                     "gravity_m_s2": robot.payload.gravity},
+        "accuracy": {"flatness_m": robot.accuracy.flatness,
+                     "flatness_relative": robot.accuracy.flatness_relative,
+                     "max_radius_m": (robot.accuracy.max_radius
+                                      if np.isfinite(robot.accuracy.max_radius) else None)},
         "joint_names": list(robot.joint_names),
     }
 
@@ -105,14 +112,22 @@ def describe_robot(robot: RobotModel) -> str:
         f"sensor: rotation about z6 {d(robot.sensor.rotation_z):.3f} deg, offset "
         f"{fmt(robot.sensor.offset, 1e3)} mm{mark('sensor.offset_mm')}",
         f"  raw axes {'left' if robot.sensor.raw_left_handed else 'right'}-handed, raw torque "
-        f"unit {robot.sensor.raw_torque_unit}, range {robot.sensor.force_range:.0f} N",
+        f"unit {robot.sensor.raw_torque_unit}, range {robot.sensor.force_range:.0f} N, "
+        f"{robot.sensor.torque_range:.4g} N·m",
         f"  reset pose [deg]: {fmt(d(robot.sensor.reset_joints), prec=1)}",
+        f"  stated noise (1 sigma per sample): {robot.sensor.noise_force:.4g} N, "
+        f"{robot.sensor.noise_torque:.4g} N·m",
         f"tool: free length {robot.tool.free_length * 1e3:.3f} mm{mark('tool.free_length_mm')}",
         f"  spring constant {robot.tool.spring_constant * 1e-3:.4f} N/mm",
         f"  tip radius {robot.tool.tip_radius * 1e3:.3f} mm{mark('tool.tip_radius_mm')}",
         f"payload: mass {robot.payload.mass:.3f} kg{mark('payload.mass_kg')}, COG in S "
         f"{fmt(robot.payload.cog, 1e3)} mm{mark('payload.cog_mm')}, g = "
         f"{robot.payload.gravity:.5g} m/s^2",
+        f"accuracy (systematic floor): flatness {robot.accuracy.flatness * 1e3:.3f} mm"
+        f"{mark('accuracy.flatness_mm')}, or {robot.accuracy.flatness_relative * 100:.3g} % of "
+        f"the probed chord{mark('accuracy.flatness_relative')}; max radius "
+        + (f"{robot.accuracy.max_radius * 1e3:.0f} mm" if np.isfinite(robot.accuracy.max_radius)
+           else "none"),
     ]
     if ph:
         lines += ["", "placeholders (replace with your cell's values): " + ", ".join(sorted(ph))]

@@ -16,6 +16,7 @@ from typing import Any
 
 from surfid.errors import RobotFileError
 from surfid.robot.model import (
+    Accuracy,
     DHTable,
     Drive,
     Dynamics,
@@ -29,6 +30,17 @@ from surfid.robot.model import (
 from surfid.units import DEG, MM, N_PER_MM, TORQUE_UNITS
 
 SUPPORTED_FORMAT_VERSIONS = (1,)
+NOISE_FORCE_N = 0.7
+"""Default of ``sensor.noise_force_N`` [N]: the simulator's JR3 (thesis: ±0.7 N)."""
+NOISE_TORQUE_NM = 0.02
+"""Default of ``sensor.noise_torque_Nm`` [N·m]: the simulator's JR3."""
+
+
+def _non_negative(r, key: str, default: float) -> float:
+    v = r.number(key, default)
+    if not (math.isfinite(v) and v >= 0):
+        raise r.fail(key, "a non-negative finite number", v)
+    return v
 
 
 def bundled_robots() -> tuple[str, ...]:
@@ -240,8 +252,11 @@ def robot_from_toml(text: str, label: str = "<string>") -> RobotModel:
         raw_left_handed=r.boolean("sensor.raw_left_handed"),
         raw_torque_scale=TORQUE_UNITS[unit],
         raw_torque_unit=unit,
-        force_range=r.number("sensor.range_N", 400.0, positive=True),
+        force_range=(force_range := r.number("sensor.range_N", 400.0, positive=True)),
+        torque_range=r.number("sensor.range_Nm", 0.1 * force_range, positive=True),
         reset_joints=[x * DEG for x in r.vector("sensor.reset_joints_deg", 6)],
+        noise_force=_non_negative(r, "sensor.noise_force_N", NOISE_FORCE_N),
+        noise_torque=_non_negative(r, "sensor.noise_torque_Nm", NOISE_TORQUE_NM),
     )
     tool = Tool(
         free_length=r.number("tool.free_length_mm") * MM,
@@ -258,6 +273,14 @@ def robot_from_toml(text: str, label: str = "<string>") -> RobotModel:
         cog=[x * MM for x in r.vector("payload.cog_mm", 3)],
         gravity=r.number("payload.gravity_m_s2", 9.81, positive=True),
     )
+    flat = r.number("accuracy.flatness_mm", 1.0)
+    if not (math.isfinite(flat) and flat >= 0):
+        raise r.fail("accuracy.flatness_mm", "a finite number >= 0", flat)
+    rel = r.number("accuracy.flatness_relative", 0.002)
+    if not (math.isfinite(rel) and 0 <= rel < 1):
+        raise r.fail("accuracy.flatness_relative", "a number in [0, 1)", rel)
+    r_max = r.number("accuracy.max_radius_mm", math.inf, positive=True)
+    accuracy = Accuracy(flatness=flat * MM, flatness_relative=rel, max_radius=r_max * MM)
     for p in placeholders:
         if r.get(p, None) is None:
             raise r.fail("placeholders", "dotted names of keys present in the file", p)
@@ -275,6 +298,7 @@ def robot_from_toml(text: str, label: str = "<string>") -> RobotModel:
         joint_names=tuple(names),
         placeholders=tuple(placeholders),
         toml_text=text,
+        accuracy=accuracy,
     )
 
 

@@ -7,6 +7,7 @@ validated TOML file.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -190,9 +191,18 @@ class SensorMount:
     raw_torque_unit : str
         Name of the raw torque unit, e.g. ``"N*dm"``.
     force_range : float
-        Measuring range [N].
+        Measuring range of each force component [N]; readings beyond it mark
+        the sample invalid when a log is read.
     reset_joints : ndarray, shape (6,)
         Joint angles [rad] at which the sensor was zeroed.
+    torque_range : float or None
+        Measuring range of each moment component [N·m], likewise; ``None``
+        (the default) means ``0.1 m x force_range``.
+    noise_force : float
+        Stated white noise of each force channel per sample, 1 sigma [N]
+        (0: unknown, no test against it).
+    noise_torque : float
+        Stated white noise of each torque channel per sample, 1 sigma [N·m].
     """
 
     rotation_z: float
@@ -202,8 +212,20 @@ class SensorMount:
     raw_torque_unit: str
     force_range: float
     reset_joints: NDArray[np.float64]
+    torque_range: float | None = None
+    noise_force: float = 0.7
+    noise_torque: float = 0.02
 
     def __post_init__(self) -> None:
+        if self.torque_range is None:
+            object.__setattr__(self, "torque_range", 0.1 * float(self.force_range))
+        if not (self.force_range > 0 and self.torque_range > 0):
+            raise ValueError("sensor ranges: expected positive numbers")
+        for name in ("noise_force", "noise_torque"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
+            object.__setattr__(self, name, v)
         object.__setattr__(self, "offset", _frozen_array(self.offset, (3,), "offset"))
         object.__setattr__(
             self, "reset_joints", _frozen_array(self.reset_joints, (6,), "reset_joints")
@@ -282,6 +304,44 @@ class Payload:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class Accuracy:
+    """What the measuring system (arm, force control, sensor, probe) can do to a
+    probed shape: the systematic floor of the model selection.
+
+    A curved kind is chosen over a plane (a sphere over a cylinder) only when
+    its sagitta over the probed chord clearly exceeds
+    ``min(flatness, flatness_relative * chord)`` (``docs/fitting.md``).
+
+    Attributes
+    ----------
+    flatness : float
+        Largest departure from flatness the system puts on a truly flat
+        surface probed over a large patch [m] (kinematic errors, force-control
+        and sensor errors along the normal).
+    flatness_relative : float
+        Largest such departure per unit of probed chord [-]: a smooth
+        distortion bows a short patch less than a long one.
+    max_radius : float
+        Largest radius a cylinder or sphere may have to be identified [m]
+        (inf: no limit).
+    """
+
+    flatness: float = 1e-3
+    flatness_relative: float = 0.002
+    max_radius: float = float("inf")
+
+    def __post_init__(self) -> None:
+        for name in ("flatness", "flatness_relative", "max_radius"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+        if not (np.isfinite(self.flatness) and self.flatness >= 0):
+            raise ValueError("flatness: expected a finite number >= 0")
+        if not (np.isfinite(self.flatness_relative) and self.flatness_relative >= 0):
+            raise ValueError("flatness_relative: expected a finite number >= 0")
+        if not self.max_radius > 0:
+            raise ValueError("max_radius: expected a positive number (or inf)")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class RobotModel:
     """A whole work cell: arm kinematics, drive, limits, sensor, tool and payload.
 
@@ -294,6 +354,9 @@ class RobotModel:
     placeholders : tuple of str
         Dotted keys whose values are placeholders to be replaced by the cell's
         own calibration.
+    accuracy : Accuracy
+        The systematic floor of the measurements (``[accuracy]``; defaults
+        1 mm, 0.2 %, no radius limit).
     """
 
     name: str
@@ -309,6 +372,7 @@ class RobotModel:
     joint_names: tuple[str, ...]
     placeholders: tuple[str, ...] = ()
     toml_text: str = ""
+    accuracy: Accuracy = field(default_factory=Accuracy)
 
     def __post_init__(self) -> None:
         if len(self.joint_names) != 6:
@@ -318,8 +382,7 @@ class RobotModel:
 
 
 __all__ = [
-
-
+    "Accuracy",
     "DHTable",
     "Drive",
     "Dynamics",

@@ -22,6 +22,7 @@ from surfid.sim.trajectory import (
     joint_trajectory,
     load_waypoints,
     raster_trajectory,
+    spiral_trajectory,
 )
 from surfid.sim.payload_sweep import payload_sweep_trajectory, simulate_payload_sweep
 from surfid.sim.physics import Contact, ContactModel, PhysicsParams
@@ -81,4 +82,5 @@ __all__ = [
     "sensor_readings",
     "simulate_payload_sweep",
     "simulate_probing",
+    "spiral_trajectory",
 ]

@@ -92,6 +92,61 @@ class SensorNoise:
         return cls(force_sigma=0.0, moment_sigma=0.0, drift_force_sigma=0.0,
                    drift_moment_sigma=0.0)
 
+    def drift_covariance(self, times: ArrayLike, dt: float = 1e-3,
+                         sigma: float | None = None) -> NDArray[np.float64]:
+        """Covariance [N²] of one force component of the drift ``b(t)`` at ``times``.
+
+        Exact for the process :class:`NoiseStream` draws at the sensor
+        period ``dt``: an Ornstein-Uhlenbeck state ``x_k = phi x_{k-1} + u_k``
+        (``phi = exp(-dt / drift_time)``) seen through the lag
+        ``y_k = psi y_{k-1} + (1 - psi) x_k`` (``psi = exp(-dt /
+        drift_smoothing)``), both zero at the reset (t = 0, sample 0), with
+        the innovation scaled as the stream scales it. The state covariance
+        is propagated sample by sample; between two times the cross
+        covariance is ``M^(k_b - k_a) P(k_a)`` (M the 2 x 2 transition).
+        Used by the small-cap Cramér-Rao bound as the prior of the drift
+        (``benchmarks/bench_smallcap.py``).
+
+        Parameters
+        ----------
+        times : array-like, shape (m,)
+            [s] since the reset, non-negative.
+        dt : float
+            Sensor period [s] (1 ms for the 1 kHz JR3).
+        sigma : float, optional
+            Stationary standard deviation [N]; default ``drift_force_sigma``.
+
+        Returns
+        -------
+        ndarray, shape (m, m)
+        """
+        t = np.asarray(times, dtype=np.float64).reshape(-1)
+        sig = self.drift_force_sigma if sigma is None else float(sigma)
+        phi = math.exp(-dt / self.drift_time)
+        psi = math.exp(-dt / self.drift_smoothing) if self.drift_smoothing > 0 else 0.0
+        tau, lag = self.drift_time, self.drift_smoothing
+        isig = sig * math.sqrt(1.0 - phi * phi) * math.sqrt((tau + lag) / tau)
+        m_tr = np.array([[phi, 0.0], [(1.0 - psi) * phi, psi]])
+        g = np.array([1.0, 1.0 - psi]) * isig
+        q = np.outer(g, g)
+        steps = np.maximum(np.round(t / dt).astype(np.int64), 0)
+        order = np.argsort(steps)
+        pstate = np.zeros((len(t), 2, 2))
+        p = np.zeros((2, 2))
+        k = 0  # sample 0: zero state (the innovation of sample 0 is zero)
+        for i in order:
+            while k < steps[i]:
+                p = m_tr @ p @ m_tr.T + q
+                k += 1
+            pstate[i] = p
+        out = np.zeros((len(t), len(t)))
+        for a in range(len(t)):
+            for b in range(len(t)):
+                if steps[b] >= steps[a]:
+                    c = np.linalg.matrix_power(m_tr, int(steps[b] - steps[a])) @ pstate[a]
+                    out[a, b] = out[b, a] = c[1, 1]
+        return out
+
     def to_dict(self) -> dict[str, float]:
         """JSON-ready SI values."""
         return {name: getattr(self, name) for name in self.__slots__}

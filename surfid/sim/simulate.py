@@ -21,10 +21,8 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
@@ -305,20 +303,10 @@ def _jsonable(x):
 
 def write_json_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
     """Write ``data`` as compact JSON via a temporary file and :func:`os.replace`."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, separators=(",", ":"), allow_nan=False)
-            f.write("\n")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from surfid._files import atomic_write_text
+
+    text = json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n"
+    atomic_write_text(path, text)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -288,6 +288,104 @@ def circle_trajectory(
     )
 
 
+def spiral_trajectory(
+    robot: RobotModel,
+    *,
+    radius: float = 0.040,
+    turns: float = 3.0,
+    speed: float = 0.010,
+    q_start: ArrayLike = THESIS_START,
+    approach_speed: float = 0.020,
+    lift_every: float | None = 10.0,
+    lift: float = 0.030,
+    lift_time: float = 1.0,
+    pause: float = 1.0,
+    settle: float = 0.5,
+) -> Trajectory:
+    """An Archimedean spiral from the start TCP out to ``radius``: a small cap.
+
+    The spiral lies in the plane perpendicular to the tool axis at the start
+    pose, centred on the start TCP, ``r = radius * phi / (2 pi turns)``, and
+    is run at a constant path speed. On a sphere whose pole faces the tool it
+    covers a cap of half-angle ``asin(radius / R)`` (9.2 degrees for 40 mm on
+    R = 250 mm), on a cylinder an arc of ``2 radius / R`` of its circumference:
+    the small-cap sessions of ``benchmarks/bench_smallcap.py``, where the
+    points alone fix the radius poorly and the force normals decide. The
+    orientation stays that of the start pose (the reorientation turns the
+    tool); the trajectory waits for contact at its start (guarded approach),
+    and lifts off every ``lift_every`` seconds of path into free air as
+    :func:`circle_trajectory`'s touch and go, ending lifted.
+
+    Parameters
+    ----------
+    radius : float
+        Outer radius of the spiral [m].
+    turns : float
+        Number of turns (the spacing between turns is ``radius / turns``).
+    speed : float
+        Path speed [m/s].
+    q_start : array-like, shape (6,)
+        [rad].
+    approach_speed : float
+        Guarded approach speed [m/s] to the first and every later contact.
+    lift_every : float or None
+        Seconds of path between lift-offs (None: one contact, ending in
+        contact).
+    lift, lift_time, pause, settle : float
+        [m], [s], [s], [s]; as :func:`circle_trajectory`.
+
+    Returns
+    -------
+    Trajectory
+
+    Examples
+    --------
+    >>> from surfid.robot import load_robot
+    >>> tr = spiral_trajectory(load_robot("irb2000"), lift_every=None)
+    >>> p = tr.tcp2base[:, :3, 3] - tr.tcp2base[0, :3, 3]
+    >>> round(float(np.linalg.norm(p[-1])) * 1e3, 3), round(tr.duration, 1)
+    (40.0, 38.1)
+    """
+    if not (radius > 0 and turns > 0 and speed > 0):
+        raise ValueError("spiral: radius, turns and speed must be positive")
+    if lift_every is not None and not (lift_every > 0 and lift > 0 and lift_time > 0
+                                       and pause >= 0 and settle >= 0):
+        raise ValueError("spiral: lift_every, lift and lift_time must be positive, "
+                         "pause and settle non-negative")
+    h = robot.dynamics.sample_time
+    t0 = _start_pose(robot, q_start)
+    z0 = t0[:3, 2]
+    u = t0[:3, 0] - (t0[:3, 0] @ z0) * z0
+    u /= np.linalg.norm(u)
+    e = np.cross(z0, u)
+    phi_max = 2.0 * np.pi * turns
+    a = radius / phi_max
+    # arc length of r = a phi from 0 to phi, tabulated and inverted
+    phi = np.linspace(0.0, phi_max, 20001)
+    arc = 0.5 * a * (phi * np.sqrt(1.0 + phi**2) + np.arcsinh(phi))
+    m = int(round(arc[-1] / speed / h)) + 1
+    ph = np.interp(np.linspace(0.0, arc[-1], m), arc, phi)
+    r = a * ph
+    pos = t0[:3, 3] + r[:, None] * (np.cos(ph)[:, None] * u + np.sin(ph)[:, None] * e)
+    force = np.ones(m, bool)
+    wait = np.zeros(m, bool)
+    wait[0] = True
+    if lift_every is not None:
+        pos, force, wait = _touch_and_go(pos, wait, h, lift_every, -lift * z0, lift_time,
+                                         pause, settle)
+    rot = np.broadcast_to(t0[:3, :3], (pos.shape[0], 3, 3))
+    meta = {"kind": "spiral", "radius": radius, "turns": turns, "speed": speed,
+            "center": t0[:3, 3].tolist(), "approach_speed": approach_speed}
+    if lift_every is not None:
+        meta.update(lift_every=lift_every, lift=lift, lift_time=lift_time, pause=pause,
+                    settle=settle)
+    return Trajectory(
+        name="spiral", h=h, tcp2base=_poses(rot, pos), force_control=force,
+        wait=wait, q_start=np.asarray(q_start, float), overlay="base",
+        approach_speed=approach_speed, meta=meta,
+    )
+
+
 def _touch_and_go(pos, wait, h: float, every: float, up, lift_time: float, pause: float,
                   settle: float):
     """Insert lift-offs into a path sampled at ``h``: every ``every`` seconds

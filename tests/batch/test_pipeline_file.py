@@ -89,6 +89,8 @@ def _write(tmp_path: Path, text: str) -> Path:
         ("format_version = 2\n", r"format_version: expected 1, got 2"),
         ("[outputs]\n", r"p\.toml: outputs: expected one of format_version, pipeline"),
         ("[pipeline\n", r"p\.toml: not a valid TOML file"),
+        ("[fit]\nflatness_tolerance_mm = -1\n",
+         r"fit\.flatness_tolerance_mm: expected a positive number"),
     ],
 )
 def test_invalid_pipeline_names_file_key_and_expectation(tmp_path, text, match):
@@ -173,3 +175,21 @@ def test_glob_semantics(pattern, path, match):
     from surfid.batch.pipeline_file import glob_match
 
     assert glob_match(pattern, path) is match
+
+
+def test_fit_step_takes_the_systematic_floor(tmp_path, robot):
+    path = _write(tmp_path, "[fit]\nflatness_tolerance_mm = 0.5\nmax_radius_m = 20.0\n")
+    opts = load_pipeline(path).fit.options()
+    assert opts.flatness_tolerance == pytest.approx(0.5e-3)
+    assert opts.max_radius == pytest.approx(20.0)
+    # a stated floor is absolute: the robot's relative term is not added
+    # (issue 12 item 2), so the floor is 0.5 mm over any chord
+    cell = opts.with_floor_from(robot)
+    assert cell.flatness_tolerance == pytest.approx(0.5e-3)
+    assert cell.flatness_relative is None
+    # absent: the robot description decides (FitOptions.with_floor_from)
+    default = load_pipeline(_write(tmp_path, "[fit]\n")).fit.options()
+    assert default.flatness_tolerance is None and default.max_radius is None
+    cell = default.with_floor_from(robot)
+    assert cell.flatness_tolerance == robot.accuracy.flatness
+    assert cell.flatness_relative == robot.accuracy.flatness_relative

@@ -56,6 +56,30 @@ def test_human_summary_in_mm_and_degrees(plane_log, tmp_path, runner):
     assert "mm and degrees" in res.output
     assert "plane_0: plane" in res.output and "°" in res.output and "offset" in res.output
     assert "outputs in" in res.output
+    assert "flat to " in res.output and "mm (peak to valley), RMS" in res.output
+
+
+def test_floor_options_reach_the_report(plane_log, tmp_path, runner):
+    res = runner.invoke(main, ["fit", str(plane_log[0]), "-o", str(tmp_path / "o"), "--json",
+                               "--kinds", "plane,cylinder", "--flatness-tolerance", "0.5",
+                               "--max-radius", "20"])
+    assert res.exit_code == 0, res.output
+    settings = json.loads(res.output)["settings"]
+    assert settings["flatness_tolerance_m"] == pytest.approx(0.5e-3)
+    assert settings["max_radius_m"] == pytest.approx(20.0)
+    # a stated tolerance is the floor in absolute terms: no relative term
+    # (issue 12 item 2, the lead's decision; it was the robot's 1 % before)
+    assert settings["flatness_relative"] is None
+    # without the options: the robot description's [accuracy] (1 mm, 1 %, no radius limit)
+    res = runner.invoke(main, ["fit", str(plane_log[0]), "-o", str(tmp_path / "p"), "--json",
+                               "--kinds", "plane"])
+    settings = json.loads(res.output)["settings"]
+    assert settings["flatness_tolerance_m"] == pytest.approx(1e-3)
+    assert settings["flatness_relative"] == pytest.approx(0.002)
+    assert settings["max_radius_m"] is None
+    bad = runner.invoke(main, ["fit", str(plane_log[0]), "-o", str(tmp_path / "q"),
+                               "--flatness-tolerance", "-1"])
+    assert bad.exit_code != 0 and "--flatness-tolerance" in bad.output
 
 
 def test_unrecognised_input_is_one_line(tmp_path, runner):

@@ -182,6 +182,40 @@ def test_friction_removed_on_a_plane_with_the_thesis_controller(robot):
     assert_allclose(auto.weights, 0.8 * s2 / (s2 + 4.0), rtol=1e-6)
 
 
+def test_friction_removal_ignores_the_velocity_lean_from_a_breathing_spring(robot):
+    # Issue 12, item 3: the ball slides along a plane while the normal force breathes
+    # (4 N +- 15 % at 0.7 Hz, the force loop's error), so the spring compression, and
+    # with it the flange, moves along the normal by +-1.7 mm while the ball centre stays
+    # on the plane. The estimated velocity takes the joints' part at 4 Hz and the
+    # compression's at 1 Hz, so it leans out of the tangent plane; removing the force
+    # along that velocity tilted the normal by the lean (degrees along the path).
+    # Coulomb friction is one coefficient: turning the force by atan(mu) towards the
+    # motion, within the plane of force and velocity, does not see the lean.
+    mu, n = 0.15, 1600
+    normal = unit([-0.2, -1.0, 0.1])
+    u = unit(np.cross(normal, [1.0, 0.0, 0.0]))
+    t = np.arange(n) * DT
+    centers = np.array([0.85, 0.31, 1.585]) + 10 * MM * t[:, None] * u
+    fn = 4.0 * (1.0 + 0.15 * np.sin(2 * np.pi * 0.7 * t))
+    f_base = (fn / math.hypot(1.0, mu))[:, None] * (normal - mu * u)
+    q, w, _ = session(robot, centers, -unit(f_base), f_base)
+    geo = contact_geometry(robot, t, q, w, estimator="force")
+    inner = slice(200, n - 200)  # away from the differentiator's edges
+    err = angle(geo.normals_force[inner], normal)
+    # independent reference: the lean of the estimated velocity out of the plane is what
+    # the old removal turned the normal by; it is large here
+    lean = np.degrees(np.arcsin(np.abs(unit(geo.velocity_base[inner]) @ normal)))
+    assert lean.max() > 10.0
+    # the one friction coefficient is estimated from the leans, which average out
+    # over the run (to 0.6° here: 5.6 periods of the breathing); the old removal was
+    # off by the lean itself, up to 15°
+    assert err.max() < 1.0
+    assert np.sqrt(np.mean(err**2)) < 1.0 < np.sqrt(np.mean(lean**2))
+    assert_allclose(geo.friction[inner], mu, atol=0.015)
+    # every sample slides (the lean is cut symmetrically about the friction angle)
+    assert geo.use_force[inner].all()
+
+
 def test_friction_removed_with_the_tool_normal_to_the_plane(robot):
     mu = 0.3
     t, q, w, normal, offset, _, _ = plane_slide(robot, mu=mu, tool="normal")

@@ -190,3 +190,46 @@ def test_sniff():
     assert not mat.sniff(b"")
     assert not mat.sniff(b"% Exc_handler log\n")
     assert mat.sniff(b"MATLAB 5.0 MAT-file, Platform: posix".ljust(128))
+
+
+def _mat_elements(data: bytes) -> list[int]:
+    """Byte offsets of the top-level elements of an uncompressed MAT-file (test helper)."""
+    import struct
+
+    offs, off = [], 128
+    while off + 8 <= len(data):
+        offs.append(off)
+        size = struct.unpack_from("<I", data, off + 4)[0]
+        off += 8 + size + (-size) % 8
+    return offs
+
+
+@pytest.mark.parametrize("damage", ["bad type code", "complex flag without imaginary part"])
+def test_damaged_elements_are_refused_not_a_segfault(tmp_path, robot, damage):
+    """scipy's compiled MAT reader dereferences a null pointer on an unknown
+    element type or a complex flag with no imaginary part, killing the
+    process (found by the fuzz suite, issue 13); surfid checks the element
+    tree first. Run in a subprocess so that a crash fails this test only."""
+    import subprocess
+    import sys
+
+    import scipy.io
+
+    src = tmp_path / "ok.mat"
+    scipy.io.savemat(src, {"t": np.arange(4.0), "q": np.zeros((4, 6))})
+    data = bytearray(src.read_bytes())
+    first = _mat_elements(bytes(data))[0]
+    # miMATRIX tag (8) | flags tag (8) + 8 | dims tag (8) + 8 | name (small, 8) | data tag
+    if damage == "bad type code":
+        data[first + 48] = 153  # the data element's type: miDOUBLE (9) -> 153
+    else:
+        data[first + 8 + 8 + 1] |= 0x08  # the complex bit of the array flags
+    bad = tmp_path / "damaged.mat"
+    bad.write_bytes(bytes(data))
+    code = ("import sys\nfrom surfid.io.mat import _load\nfrom surfid.errors import LogFormatError\n"
+            "try:\n    _load(sys.argv[1])\nexcept LogFormatError as e:\n    print(e)\n")
+    res = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, f"the reader died (status {res.returncode}): {res.stderr}"
+    assert "not a readable MAT-file version 5 (damaged:" in res.stdout
+    assert str(bad) in res.stdout

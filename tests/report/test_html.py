@@ -73,3 +73,18 @@ def test_wireframes_lie_on_the_primitive_and_span_the_points(model, pts):
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     span = np.linalg.norm(hi - lo)
     assert np.all(verts >= lo - 0.1 * span) and np.all(verts <= hi + 0.1 * span)
+
+
+def test_plane_flatness_in_report_json_and_html(fitted):
+    result, report, _ = fitted
+    [plane] = [s for s in report["surfaces"] if s["kind"] == "plane"]
+    flat = plane["flatness"]
+    # peak-to-valley and RMS of the inliers' orthogonal residuals from the
+    # reported plane n·x = offset
+    fit = result.fits[plane["id"]]
+    pts = result.data.points_base[np.asarray(fit.inliers, bool)]
+    d = pts @ np.asarray(plane["normal"]) - plane["offset_m"]
+    assert flat["peak_to_valley_m"] == pytest.approx(np.ptp(d), rel=1e-9)
+    assert flat["rms_m"] == pytest.approx(np.sqrt(np.mean(d * d)), rel=1e-9)
+    text = (result.outdir / "report.html").read_text(encoding="utf-8")
+    assert f"flat to {flat['peak_to_valley_m'] * 1e3:.2f} mm (peak to valley)" in text

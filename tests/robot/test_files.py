@@ -36,9 +36,11 @@ def test_bundled_irb2000_values_match_lab_setup(robot):
 
 
 def test_defaults_are_flagged_as_placeholders(robot):
-    # values marked (default) in lab-setup.md
+    # values marked (default) in lab-setup.md, and the accuracy figures (in
+    # neither the thesis nor the spec: surfid's documented defaults)
     assert set(robot.placeholders) == {
         "drive.gear_ratios", "sensor.offset_mm", "tool.free_length_mm", "tool.tip_radius_mm",
+        "accuracy.flatness_mm", "accuracy.flatness_relative",
     }
     assert "irb2000" in bundled_robots()
 
@@ -70,6 +72,12 @@ def _text(robot) -> str:
         ("spring_constant_N_per_mm = 0.35", "spring_constant_N_per_mm = -1",
          "tool.spring_constant_N_per_mm", "a positive number"),
         ("mass_kg = 7.0", "", "payload.mass_kg", "a value"),
+        ("flatness_mm = 1.0", "flatness_mm = -0.5", "accuracy.flatness_mm",
+         "a finite number >= 0"),
+        ("flatness_relative = 0.002", "flatness_relative = 2", "accuracy.flatness_relative",
+         "a number in [0, 1)"),
+        ("# max_radius_mm = 10000.0", "max_radius_mm = 0", "accuracy.max_radius_mm",
+         "a positive number"),
     ],
 )
 def test_errors_name_file_key_and_expectation(robot, old, new, key, expected):
@@ -102,3 +110,20 @@ def test_models_are_frozen(robot):
         robot.name = "x"  # type: ignore[misc]
     with pytest.raises(ValueError):
         robot.dh.a[0] = 1.0
+
+
+def test_accuracy_table_is_parsed_into_si_with_defaults(robot):
+    assert robot.accuracy.flatness == pytest.approx(1e-3)
+    assert robot.accuracy.flatness_relative == pytest.approx(0.002)
+    assert robot.accuracy.max_radius == float("inf")
+    text = _text(robot).replace("# max_radius_mm = 10000.0", "max_radius_mm = 5000.0")
+    text = text.replace("flatness_mm = 1.0", "flatness_mm = 0.25")
+    other = robot_from_toml(text, "cell.toml")
+    assert other.accuracy.flatness == pytest.approx(0.25e-3)
+    assert other.accuracy.max_radius == pytest.approx(5.0)
+    # a file without [accuracy] gets the documented defaults
+    start = text.index("[accuracy]")
+    bare = text[:start].replace('    "accuracy.flatness_mm",\n', "").replace(
+        '    "accuracy.flatness_relative",\n', "")
+    plain = robot_from_toml(bare, "cell.toml")
+    assert (plain.accuracy.flatness, plain.accuracy.flatness_relative) == (1e-3, 0.002)

@@ -1,0 +1,64 @@
+"""Small caps (issue 12, item 3): the force normals must carry their information.
+
+A sphere of R = 250 mm probed by a 40 mm spiral (half-angle 9.2°) with the
+simulator's default noise and drift: the points alone fix its radius to about
+6 mm, the friction-free force normals bring the bound to about 4 mm
+(``benchmarks/bench_smallcap.py``). Here one seeded session goes through the
+pipeline's contact steps (:func:`surfid.pipeline.analyse_logs`) and the
+normals it hands the fitter are compared with the simulator's true normals at
+the same samples: on a small cap a degree of systematic normal error is
+millimetres of radius.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from surfid.pipeline import analyse_logs
+from surfid.sim import scene_from_toml, simulate_probing, spiral_trajectory
+
+SPHERE = """format_version = 1
+name = "smallcap-sphere"
+[frame]
+origin = "start_tcp"
+start_joints_deg = [0.0, 0.0, 0.0, 90.0, 90.0, 0.0]
+[defaults]
+friction = 0.1
+[[surface]]
+name = "ball"
+kind = "sphere"
+center_mm = [0.0, 280.0, 0.0]
+radius_mm = 250.0
+"""
+
+
+@pytest.fixture(scope="module")
+def session(robot):
+    scene = scene_from_toml(SPHERE, robot=robot)
+    res = simulate_probing(robot, scene, spiral_trajectory(robot, turns=2.0, radius=0.03),
+                           rng=3)
+    data, _, _ = analyse_logs([res.log], robot, kinds=["sphere"])
+    idx = np.searchsorted(res.log.t, data.point_time)
+    assert np.allclose(res.log.t[idx], data.point_time)
+    return res, data, idx
+
+
+def _angles(a, b):
+    return np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1.0, 1.0)))
+
+
+def test_small_cap_normals_are_force_normals_without_systematic_tilt(session):
+    res, data, idx = session
+    true_n = res.truth.normal[idx]
+    ang = _angles(data.normals_base, true_n)
+    w = data.weights
+    # the force noise alone (0.7 N per sample, filtered at 5 Hz, over 4 N) turns the
+    # normals by about 2.2° per tangent axis, a Rayleigh RMS of 3.1°; the tool axis
+    # leans by the friction angle atan(0.1) = 5.7° and lags: the lift-off ramps fell
+    # back to it (and the old friction removal added the velocity's lean)
+    # measured on seeds 3, 4, 5: RMS 3.2, 2.9, 3.4° and 0.7, 0.2, 2 % beyond 7° here;
+    # 4.8, 5.1, 4.6° and 13, 16, 12 % with the old friction removal and fallback
+    rms = float(np.sqrt(np.average(ang**2, weights=w)))
+    assert rms < 3.8
+    assert float(np.average(ang > 7.0, weights=w)) < 0.05
