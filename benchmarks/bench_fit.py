@@ -41,7 +41,7 @@ from surfid.fit import (
     local_parameters,
     perturb_normals,
 )
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 
 MM, DEG = 1e-3, math.pi / 180
 SIGMA_D, SIGMA_N = 0.3 * MM, 3.0 * DEG

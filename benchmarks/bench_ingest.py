@@ -10,7 +10,7 @@ Generates an Exc_handler text log (default 720 000 rows = one hour at 5 ms,
 a. the baseline: bare ``pandas.read_csv(path, sep=r"\\s+", comment="%",
    header=None)``;
 b. the whole ingest: ``surfid.io.read_log`` (parse, convert, checks) plus
-   ``surfid.session_file.write_session`` (forward kinematics for /tf, CDR,
+   ``surfid.io.session_file.write_session`` (forward kinematics for /tf, CDR,
    zstd chunks, index, fsync, rename); target <= 2.5 x the baseline. The
    session of the previous run is deleted before each write, outside the
    timing, so that every run writes a new file as ``surfid ingest`` does
@@ -176,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from surfid.io import read_log
     from surfid.robot import load_robot
-    from surfid.session_file import read_session, write_session
+    from surfid.io.session_file import read_session, write_session
 
     robot = load_robot("irb2000")
     tmp = Path(tempfile.mkdtemp(prefix="surfid-bench-"))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from surfid.filtering import DEFAULT_CUTOFF_HZ, lowpass, lowpass_wrench, stretches
+from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ, lowpass, lowpass_wrench, stretches
 
 FS = 200.0  # controller rate, lab-setup.md (5 ms)
 

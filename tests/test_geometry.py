@@ -1,4 +1,4 @@
-"""Tests of surfid.geometry: distances, normals, projections, rays, frames,
+"""Tests of surfid.fit.primitives: distances, normals, projections, rays, frames,
 meshes and serialisation, against hand-derived values."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from surfid.geometry import KINDS, Cylinder, Plane, Sphere, primitive_from_dict
+from surfid.fit.primitives import KINDS, Cylinder, Plane, Sphere, primitive_from_dict
 
 ATOL = 1e-12  # [m]
 

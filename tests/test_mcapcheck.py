@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from surfid.session import Note, ProbeLog
-from surfid.session_file import write_session
+from surfid.io.records import Note, ProbeLog
+from surfid.io.session_file import write_session
 
 def _check(tool: Path, *files: Path) -> str:
     proc = subprocess.run(
@@ -51,7 +51,7 @@ def _log(rng, n, *, optional=True, nan=True):
 @pytest.fixture(scope="module")
 def outputs(tmp_path_factory, robot):
     """Session files covering every writer path: {path: (log, extra topics)}."""
-    import surfid.session_file as sf
+    import surfid.io.session_file as sf
 
     rng = np.random.default_rng(11)
     d = tmp_path_factory.mktemp("check")
@@ -155,7 +155,7 @@ def test_sessions_written_by_the_cli_pass_mcapcheck(mcapcheck, runner, tmp_path,
     res = runner.invoke(main, ["ingest", str(src), "-o", str(tmp_path / "lab.mcap")])
     assert res.exit_code == 0, res.output
     _check(mcapcheck, tmp_path / "lab.mcap")
-    from surfid.session_file import read_session
+    from surfid.io.session_file import read_session
 
     back, _ = read_session(tmp_path / "lab.mcap")
     got = _read_with_rosbags(tmp_path / "lab.mcap")

@@ -66,7 +66,7 @@ def simulated_cylinder(robot, tmp_path_factory):
 def test_end_to_end_simulated_cylinder(simulated_cylinder, tmp_path, runner):
     """simulate -> surfid fit --json -> the values match the truth within the targets."""
     from surfid.cli import main
-    from surfid.geometry import Cylinder
+    from surfid.fit.primitives import Cylinder
 
     log_path, truth_path, _ = simulated_cylinder
     out = tmp_path / "out"
@@ -165,7 +165,7 @@ def test_reader_notes_and_own_warnings_reach_the_report(robot):
     from dataclasses import replace
 
     from surfid.pipeline import _Collector
-    from surfid.session import Note
+    from surfid.io.records import Note
 
     log, _ = synthetic_log(robot, "plane", duration=6.0)
     q = np.array(log.q)

@@ -17,11 +17,11 @@ import pytest
 
 from surfid.contact import SegmentParams
 from surfid.fit import extract_surfaces
-from surfid.calibration.bias import BIAS_DRIFT_RATE, offset_sigma
-from surfid.contact.free_air import free_air_samples
+from surfid.wrench.bias import BIAS_DRIFT_RATE, offset_sigma
+from surfid.wrench.free_air import free_air_samples
 from surfid.fit.probing import add_offset_covariance
 from surfid.pipeline import FitOptions, identify
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_free_air_excludes_a_lift_shorter_than_the_compression(plane_raster, rob
 
 
 def test_bias_sigma_grows_as_a_random_walk_away_from_the_knots():
-    from surfid.calibration.bias import KNOT_NOISE_FACTOR, BiasDrift
+    from surfid.wrench.bias import KNOT_NOISE_FACTOR, BiasDrift
 
     log = ProbeLog(t=np.arange(0, 50, 0.5), q=np.zeros((100, 6)), wrench=np.zeros((100, 6)))
     bias = BiasDrift(knot_times=np.array([10.0, 20.0]), knots=np.zeros((2, 6)),

@@ -16,8 +16,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
 from surfid.robot import forward_kinematics
-from surfid.session import Note, ProbeLog
-from surfid.session_file import (
+from surfid.io.records import Note, ProbeLog
+from surfid.io.session_file import (
     LIBRARY_PREFIX,
     SessionMeta,
     WrenchSeries,
@@ -172,7 +172,7 @@ def test_explicit_validity_round_trips_even_for_finite_samples(tmp_path, robot, 
 def test_large_log_uses_several_chunks_and_stays_exact(
     tmp_path, robot, rng, monkeypatch
 ):
-    import surfid.session_file as sf
+    import surfid.io.session_file as sf
 
     monkeypatch.setattr(sf, "CHUNK_BYTES", 64 * 1024)
     log = make_log(rng, n=3000)
@@ -243,7 +243,7 @@ def test_every_chunk_is_checksummed_and_damage_is_caught(
 
 
 def test_same_log_gives_the_same_bytes(tmp_path, robot, rng, monkeypatch):
-    import surfid.session_file as sf
+    import surfid.io.session_file as sf
 
     monkeypatch.setattr(sf, "CHUNK_BYTES", 16 * 1024)  # many chunks in flight
     monkeypatch.setattr(sf, "FK_BATCH", 300)
@@ -261,7 +261,7 @@ def test_tf_is_the_kinematics_across_batch_and_chunk_boundaries(
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    import surfid.session_file as sf
+    import surfid.io.session_file as sf
 
     monkeypatch.setattr(sf, "CHUNK_BYTES", 8 * 1024)  # about 11 samples a chunk
     monkeypatch.setattr(sf, "FK_BATCH", 37)  # batches straddle the chunks
@@ -495,7 +495,7 @@ def test_unrepresentable_stamps_are_rejected(tmp_path, robot, rng):
 def test_failed_write_leaves_the_old_file_and_no_temporary(
     tmp_path, robot, rng, monkeypatch
 ):
-    import surfid.session_file as sf
+    import surfid.io.session_file as sf
 
     target = tmp_path / "keep.mcap"
     target.write_bytes(b"old contents")
@@ -720,8 +720,8 @@ def test_docs_describe_every_topic_and_metadata_record():
 
 def test_reads_sessions_with_the_constant_transforms_on_tf(tmp_path, robot, rng):
     # files written before /tf_static existed repeat all three edges in every /tf
-    import surfid.session_file as sf
-    from surfid._mcap import Topic, _tf_layout, pose7
+    import surfid.io.session_file as sf
+    from surfid.io.mcap_records import Topic, _tf_layout, pose7
 
     log = make_log(rng, n=50)
     union = 10**18 + np.round(log.t * 1e9).astype(np.int64)

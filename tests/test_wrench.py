@@ -13,7 +13,7 @@ from numpy.testing import assert_allclose
 
 from surfid.robot import load_robot
 from surfid.robot.model import Payload
-from surfid.wrench import (
+from surfid.wrench.gravity import (
     compensate_gravity,
     contact_wrench_at_tip,
     contact_wrench_in_base,

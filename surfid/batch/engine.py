@@ -600,8 +600,8 @@ def _write_workcell(
     """The ``workcell`` step: the frames of every fitted surface, in session order."""
     import dataclasses
 
-    from surfid.cell_files import cell_toml, rapid_module, ros2_static_yaml
-    from surfid.workcell import frames_from_report
+    from surfid.cell.files import cell_toml, rapid_module, ros2_static_yaml
+    from surfid.cell.frames import frames_from_report
 
     frames, sources, robots = [], [], set()
     for r in sorted(results, key=lambda r: r.session_id):

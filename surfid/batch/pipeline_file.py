@@ -182,7 +182,7 @@ class FitStep:
 class WorkcellStep:
     """Collect the object frames of every surface fitted in the batch (batch level).
 
-    Writes ``OUTDIR/workcell/cell.toml`` (:func:`surfid.cell_files.cell_toml`),
+    Writes ``OUTDIR/workcell/cell.toml`` (:func:`surfid.cell.files.cell_toml`),
     optionally a RAPID module and ROS 2 static transforms. Frames are named
     after their session.
     """

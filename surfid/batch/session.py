@@ -432,7 +432,7 @@ def _run_steps(task: SessionTask, tmp: Path) -> dict[str, Any]:
     for name, data in extra.items():
         (tmp / name).write_bytes(data)
     if logs is not None and "ingest" in pipe.steps and pipe.ingest.write_session:
-        from surfid.session_file import write_session
+        from surfid.io.session_file import write_session
 
         for i, log in enumerate(logs):
             name = "session.mcap" if len(logs) == 1 else f"session-{i}.mcap"

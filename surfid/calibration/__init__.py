@@ -3,7 +3,7 @@
 See ``docs/wrench.md`` for the procedure a lab should follow.
 """
 
-from surfid.calibration.bias import (
+from surfid.wrench.bias import (
     BiasDrift,
     estimate_bias_drift,
     free_air_mask,

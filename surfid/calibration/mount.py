@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_joints, as_wrench
-from surfid.calibration._records import frozen, json_finite, json_float, json_floats
+from surfid._records import frozen, json_finite, json_float, json_floats
 from surfid.calibration.observability import (
     Resolution,
     Unobservable,
@@ -28,7 +28,7 @@ from surfid.calibration.observability import (
 )
 from surfid.errors import CalibrationError
 from surfid.robot.model import RobotModel
-from surfid.wrench import gravity_in_sensor
+from surfid.wrench.gravity import gravity_in_sensor
 
 MOUNT_PARAMETERS = tuple(f"A_{r}{c}" for r in "xyz" for c in "xyz") + ("f0_x", "f0_y", "f0_z")
 """Unknowns of :func:`fit_mount`: ``f = A g_S + f0``, A [kg] (row: force axis,

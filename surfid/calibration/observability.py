@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from surfid.calibration._records import json_float
+from surfid._records import json_float
 from surfid.robot.model import RobotModel
 from surfid.units import DEG
 

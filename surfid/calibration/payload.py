@@ -15,7 +15,7 @@ ten unknowns ``m, m c (3), f_0 (3), tau_0 (3)``, linear in them. The log holds
 reset wrench folds into the offsets: ``f_0 = b_f - m g_S(q_reset)`` and
 ``tau_0 = b_tau - (m c) x g_S(q_reset)`` with ``b`` the sensor bias beyond the
 reset convention. ``b`` (:attr:`PayloadFit.bias`) is what
-:func:`surfid.wrench.compensate_gravity` takes as ``offset``; it is near zero
+:func:`surfid.wrench.gravity.compensate_gravity` takes as ``offset``; it is near zero
 when the reset convention holds and the sensor has not drifted.
 
 Unlike those tools, this one checks observability (:class:`Resolution`):
@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_joints, as_wrench
-from surfid.calibration._records import frozen, json_finite, json_float, json_floats
+from surfid._records import frozen, json_finite, json_float, json_floats
 from surfid.calibration.mount import MOUNT_PARAMETERS, MountFit, fit_mount
 from surfid.calibration.observability import (
     Resolution,
@@ -57,9 +57,9 @@ from surfid.calibration.thesis import ThesisPayloadEstimate, thesis_payload
 from surfid.errors import CalibrationError
 from surfid.robot.jacobian import skew
 from surfid.robot.model import Payload, RobotModel
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 from surfid.units import MM
-from surfid.wrench import WRENCH_LABELS, gravity_in_sensor
+from surfid.wrench.gravity import WRENCH_LABELS, gravity_in_sensor
 
 PAYLOAD_PARAMETERS = (
     "mass", "mc_x", "mc_y", "mc_z", "f0_x", "f0_y", "f0_z", "t0_x", "t0_y", "t0_z",
@@ -187,7 +187,7 @@ class PayloadFit:
     def bias(self) -> NDArray[np.float64]:
         """Sensor bias beyond the reset convention, ``[f0; tau0] + reset wrench``, (6,).
 
-        The ``offset`` to give :func:`surfid.wrench.compensate_gravity`
+        The ``offset`` to give :func:`surfid.wrench.gravity.compensate_gravity`
         together with :meth:`payload`.
         """
         return self.values[4:10] + self.reset_wrench
@@ -327,7 +327,7 @@ def fit_payload(
     COG is not, and no number is given for it:
 
     >>> from surfid.robot import load_robot
-    >>> from surfid.wrench import gravity_wrench, reset_wrench
+    >>> from surfid.wrench.gravity import gravity_wrench, reset_wrench
     >>> robot = load_robot("irb2000")
     >>> q = np.zeros((4, 6)); q[2:, 4] = np.pi / 2
     >>> fit = fit_payload(robot, q, gravity_wrench(robot, q) - reset_wrench(robot),

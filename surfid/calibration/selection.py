@@ -15,19 +15,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_joints, as_wrench
-from surfid.calibration._records import frozen
-from surfid.filtering import dilate_mask, stretches
+from surfid._records import frozen
+from surfid.wrench.filtering import dilate_mask, stretches
 from surfid.robot.model import Payload, RobotModel
 from surfid.units import DEG
-from surfid.wrench import compensate_gravity
+from surfid.wrench.bias import usable_samples as _usable_samples
+from surfid.wrench.gravity import compensate_gravity
 
-
-def _usable_samples(t, q, w, valid) -> NDArray[np.bool_]:
-    """Samples with finite time, joints and wrench (and ``valid``, if given), shape (n,)."""
-    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
-    if valid is not None:
-        ok &= np.asarray(valid, bool)
-    return ok
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -16,9 +16,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_joints, as_wrench
-from surfid.calibration._records import frozen, json_float, json_floats
+from surfid._records import frozen, json_float, json_floats
 from surfid.robot.model import RobotModel
-from surfid.wrench import gravity_in_sensor
+from surfid.wrench.gravity import gravity_in_sensor
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -212,7 +212,7 @@ def _robot(ctx: click.Context, name: str, input_path: str, strict: bool = False)
 
             if detect_format(input_path) == "session":
                 from surfid.robot import robot_from_toml
-                from surfid.session_file import read_session
+                from surfid.io.session_file import read_session
 
                 _, meta = read_session(input_path, strict=strict)
                 if meta.robot_toml:

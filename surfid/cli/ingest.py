@@ -137,7 +137,7 @@ def ingest(
         temp_path,
     )
     from surfid.io import read_log
-    from surfid.session_file import write_session
+    from surfid.io.session_file import write_session
 
     quiet = quiet or bool((ctx.find_root().params or {}).get("quiet"))
     _check_format(fmt)
@@ -265,7 +265,7 @@ def info(path: Path, robot_name: str, fmt: str | None, strict: bool, as_json: bo
     name = fmt or detect_format(path)
     session: dict[str, Any] | None = None
     if name == "session":
-        from surfid.session_file import read_session
+        from surfid.io.session_file import read_session
 
         from surfid.io.base import ReadOptions
         from surfid.io.runs import check_time, revalidate
@@ -440,7 +440,7 @@ def contact_topic(log, robot) -> dict:
     """
     import numpy as np
 
-    from surfid.wrench import compensate_gravity
+    from surfid.wrench.gravity import compensate_gravity
 
     w = np.full(log.wrench.shape, np.nan)
     ok = np.isfinite(log.q).all(axis=1) & np.isfinite(log.wrench).all(axis=1)

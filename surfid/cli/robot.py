@@ -20,7 +20,7 @@ def robot() -> None:
 
 
 def _pose_dict(t, frame: str, q) -> dict:
-    from surfid.geometry_math import quaternion_from_matrix
+    from surfid.transforms import quaternion_from_matrix
 
     qx, qy, qz, qw = quaternion_from_matrix(t[:3, :3])
     return {
@@ -122,7 +122,7 @@ def ik(robot_name, position, rotation, quaternion, frame, compression, config_te
     """
     import numpy as np
 
-    from surfid.geometry_math import matrix_from_quaternion
+    from surfid.transforms import matrix_from_quaternion
     from surfid.robot import Config, inverse_kinematics, load_robot, solve_ik
 
     model = load_robot(robot_name)

@@ -39,7 +39,7 @@ def _is_report(path: Path) -> bool:
 def _frames_of(path: Path, robot, kinds, nominal, seed, notes: list[str]):
     """Object frames (and the report) of one input: a report.json, a log or a session."""
     from surfid.errors import SurfidError
-    from surfid.workcell import frames_from_report
+    from surfid.cell.frames import frames_from_report
 
     if _is_report(path):
         try:
@@ -105,7 +105,7 @@ def workcell(inputs: tuple[str, ...], output: str, robot_name: str, kinds: str,
     from surfid.cli.fit import KIND_NAMES
     from surfid.errors import SurfidError
     from surfid.robot import load_robot
-    from surfid.cell_files import cell_toml, rapid_module, ros2_launch_py, ros2_static_yaml
+    from surfid.cell.files import cell_toml, rapid_module, ros2_launch_py, ros2_static_yaml
 
     kind_list = tuple(dict.fromkeys(k.strip().lower() for k in kinds.split(",") if k.strip()))
     if not kind_list or any(k not in KIND_NAMES for k in kind_list):

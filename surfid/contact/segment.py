@@ -1,8 +1,8 @@
 """Contact segmentation: which samples of a probing log are usable contact.
 
 Segmentation runs on the **filtered** contact wrench in S (gravity
-compensated by :func:`surfid.wrench.compensate_gravity`, low-passed zero-phase
-by :func:`surfid.filtering.lowpass_wrench`, so a touch-down found on it is not
+compensated by :func:`surfid.wrench.gravity.compensate_gravity`, low-passed zero-phase
+by :func:`surfid.wrench.filtering.lowpass_wrench`, so a touch-down found on it is not
 delayed). The normal force is ``-Fz`` along the tool axis (a push back along
 the tool reads as negative ``fz``, ``docs/conventions.md``).
 
@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_wrench
 from surfid.robot.model import Payload, RobotModel
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 DEFAULT_ENTER_FORCE = 2.0
 """Normal force [N] at which contact starts.
@@ -512,17 +512,17 @@ def filtered_contact_wrench(
     log : ProbeLog
         Raw wrench in S, zeroed at the reset pose.
     cutoff : float, optional
-        Low-pass cut-off [Hz]; default :data:`surfid.filtering.DEFAULT_CUTOFF_HZ`.
+        Low-pass cut-off [Hz]; default :data:`surfid.wrench.filtering.DEFAULT_CUTOFF_HZ`.
     payload, offset :
-        As in :func:`surfid.wrench.compensate_gravity`.
+        As in :func:`surfid.wrench.gravity.compensate_gravity`.
 
     Returns
     -------
     contact_sensor : ndarray, shape (n, 6)
         [N, N·m] in S; NaN in invalid rows (they are not fed to the filter).
     """
-    from surfid.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
-    from surfid.wrench import compensate_gravity
+    from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
+    from surfid.wrench.gravity import compensate_gravity
 
     valid = np.asarray(log.valid, bool)
     q = np.where(valid[:, None], log.q, 0.0)

@@ -3,7 +3,7 @@
 RANSAC with normals (:func:`ransac`), geometric refinement with uncertainty
 (:func:`refine`), model selection (:func:`fit_surface`), sequential extraction
 of several surfaces (:func:`extract_surfaces`) and the Cramér-Rao bound
-(:func:`crlb`). The primitives live in :mod:`surfid.geometry`. Everything is SI
+(:func:`crlb`). The primitives live in :mod:`surfid.fit.primitives`. Everything is SI
 (m, rad); see ``docs/fitting.md``.
 """
 

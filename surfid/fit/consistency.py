@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import Primitive
+from .primitives import Primitive
 from .local import (
     PARAM_NAMES,
     NormalEquations,
@@ -384,7 +384,7 @@ def normals_consistency(
     Examples
     --------
     >>> import numpy as np
-    >>> from surfid.geometry import Plane
+    >>> from surfid.fit.primitives import Plane
     >>> rng = np.random.default_rng(0)
     >>> x = np.column_stack([rng.uniform(-0.1, 0.1, (500, 2)), rng.normal(0, 3e-4, 500)])
     >>> tilted = np.tile([np.sin(0.1), 0.0, np.cos(0.1)], (500, 1))  # 5.7° off

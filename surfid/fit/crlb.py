@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_finite, as_points
-from ..geometry import Primitive
+from .primitives import Primitive
 from .local import PARAM_NAMES, grouped_stderr, normal_equations
 from .result import _inverse
 
@@ -110,7 +110,7 @@ def crlb(
     Plane offset from N points: ``sigma_d / sqrt(N)``.
 
     >>> import numpy as np
-    >>> from surfid.geometry import Plane
+    >>> from surfid.fit.primitives import Plane
     >>> pts = np.array([[x, y, 0.0] for x in (-1, 1) for y in (-1, 1)]) * 0.1
     >>> b = crlb(Plane(normal=[0, 0, 1], offset=0.0), pts, sigma_d=1e-3)
     >>> round(b.stderr["offset"], 9), round(b.stderr["tilt_x"], 9)

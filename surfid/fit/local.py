@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ..geometry import Cylinder, Plane, Primitive, Sphere
+from .primitives import Cylinder, Plane, Primitive, Sphere
 
 __all__ = [
     "PARAM_GROUPS",
@@ -104,7 +104,7 @@ def local_parameters(model: Primitive, frame: np.ndarray) -> NDArray[np.float64]
 
     Examples
     --------
-    >>> from surfid.geometry import Plane
+    >>> from surfid.fit.primitives import Plane
     >>> truth = Plane(normal=[0, 0, 1], offset=0.0)
     >>> est = Plane(normal=[0.001, 0, 1], offset=0.0002)
     >>> local_parameters(est, truth.frame()).round(6).tolist()

@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
-from ..geometry import KINDS, Cylinder, Plane, Primitive, Sphere
+from .primitives import KINDS, Cylinder, Plane, Primitive, Sphere
 from .local import residuals
 from .refine import _lm
 from .result import _classify, check_inputs, check_thresholds

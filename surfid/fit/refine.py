@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
-from ..geometry import Primitive
+from .primitives import Primitive
 from .consistency import check_equations, order_tau, reconcile_normals
 from .local import (
     PARAM_NAMES,
@@ -211,7 +211,7 @@ def refine(
     Examples
     --------
     >>> import numpy as np
-    >>> from surfid.geometry import Sphere
+    >>> from surfid.fit.primitives import Sphere
     >>> rng = np.random.default_rng(0)
     >>> u = rng.normal(size=(500, 3)); u[:, 2] = np.abs(u[:, 2])
     >>> u /= np.linalg.norm(u, axis=1, keepdims=True)

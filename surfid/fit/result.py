@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_finite, as_points
-from ..geometry import Cylinder, Plane, Primitive
+from .primitives import Cylinder, Plane, Primitive
 from ..units import DEG, MM
 from .local import (
     PARAM_NAMES,
@@ -129,7 +129,7 @@ def classify(
 
     Examples
     --------
-    >>> from surfid.geometry import Plane
+    >>> from surfid.fit.primitives import Plane
     >>> classify(Plane(normal=[0, 0, 1], offset=0.0),
     ...          [[0, 0, 1e-4], [0, 0, 5e-3], [0, 0, 0]],
     ...          [[0, 0, 2.0], [0, 0, 1], [1, 0, 0]], 1e-3, 0.2).tolist()
@@ -549,7 +549,7 @@ def robust_bic(
     Examples
     --------
     >>> import numpy as np
-    >>> from surfid.geometry import Plane
+    >>> from surfid.fit.primitives import Plane
     >>> pts = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     >>> nrm = np.tile([0.0, 0.0, 1.0], (3, 1))
     >>> b = robust_bic(Plane(normal=[0, 0, 1], offset=0.0), pts, nrm, sigma_d=1e-3,

@@ -14,7 +14,7 @@
   removed. Every early stop is described by an :class:`ExtractionNote`.
 
 Random streams: an int or Generator ``rng`` is split with
-``Generator.spawn`` into one child per kind in :data:`surfid.geometry.KINDS`,
+``Generator.spawn`` into one child per kind in :data:`surfid.fit.primitives.KINDS`,
 so a kind's result does not depend on which other kinds are requested.
 """
 
@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
-from ..geometry import KINDS, Cylinder, Plane, Sphere
+from .primitives import KINDS, Cylinder, Plane, Sphere
 from .ransac import ransac_arrays
 from .local import residuals
 from .refine import refine_arrays

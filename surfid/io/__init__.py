@@ -4,7 +4,7 @@
 :mod:`surfid.io.base` for the interface); modules are imported only when
 used, and entries whose module is not installed are skipped.
 :func:`read_log` picks the reader by content (:func:`detect_format`) unless a
-format is given and returns one :class:`~surfid.session.ProbeLog` per run, in
+format is given and returns one :class:`~surfid.io.records.ProbeLog` per run, in
 SI units; :func:`write_log` writes a log back in a lab format. The formats
 are described in ``docs/formats/``.
 """
@@ -24,10 +24,10 @@ from surfid.errors import SurfidError, UnknownFormatError, name_input
 if TYPE_CHECKING:
     from surfid.io.base import ReadOptions
     from surfid.robot.model import RobotModel
-    from surfid.session import ProbeLog
+    from surfid.io.records import ProbeLog
 
 READERS: dict[str, str] = {
-    "session": "surfid.session_file",
+    "session": "surfid.io.session_file",
     "mcap": "surfid.io.ros2",
     "mat": "surfid.io.mat",
     "plog": "surfid.io.plog",
@@ -243,7 +243,7 @@ def read_log(
     format: str | None = None,
     options: ReadOptions | None = None,
 ) -> list[ProbeLog]:
-    """Read a lab log into one :class:`~surfid.session.ProbeLog` per run, in SI.
+    """Read a lab log into one :class:`~surfid.io.records.ProbeLog` per run, in SI.
 
     Parameters
     ----------

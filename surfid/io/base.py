@@ -7,8 +7,8 @@ Each format lives in its own module of :mod:`surfid.io` and exposes
 - ``sniff(head: bytes, path: Path) -> bool``: whether the first bytes (up to
   64 KiB) or the path (a bag directory) look like this format,
 - ``read(path: Path, robot: RobotModel, options: ReadOptions) -> list[ProbeLog]``:
-  one :class:`~surfid.session.ProbeLog` per run in the file, in SI units with
-  every repair, skip and doubt recorded as a :class:`~surfid.session.Note`,
+  one :class:`~surfid.io.records.ProbeLog` per run in the file, in SI units with
+  every repair, skip and doubt recorded as a :class:`~surfid.io.records.Note`,
 - optionally ``write(log: ProbeLog, path: Path, robot: RobotModel) -> None``,
   the inverse of ``read`` (the simulator writes through it).
 
@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Literal, Protocol, runtime_checkable
 
 from surfid.robot.model import RobotModel
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 TimeRepair = Literal["error", "split", "repair"]
 

@@ -52,7 +52,7 @@ from surfid.io.text import (
 )
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 
 NAME = "exc"
 EXTENSIONS = (".txt", ".log", ".dat")
@@ -65,7 +65,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "qd": tuple(f"qd{i}" for i in range(1, 7)),
     "wrench": WRENCH_COLUMNS,
 }
-"""Column groups by :class:`~surfid.session.ProbeLog` field, in default order."""
+"""Column groups by :class:`~surfid.io.records.ProbeLog` field, in default order."""
 
 DEFAULT_COLUMNS: tuple[str, ...] = ("t", *[c for g in GROUPS.values() for c in g])
 """The 31 columns assumed when the header has no ``% columns:`` line."""

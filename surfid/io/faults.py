@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 
 from surfid.errors import SensorFaultError
 from surfid.robot.model import RobotModel
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 
 __all__ = ["Fault", "FaultLimits", "check_faults", "detect_faults", "fault_notes"]
 

@@ -27,7 +27,7 @@ from surfid.io.runs import Locator, build_logs, nominal_period
 from surfid.io.text import atomic_write, sha256_file, shorten, snippet
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 
 NAME = "mat"
 EXTENSIONS = (".mat",)

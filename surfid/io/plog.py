@@ -64,7 +64,7 @@ from surfid.io.text import (
 )
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 
 NAME = "plog"
 EXTENSIONS = (".plog",)

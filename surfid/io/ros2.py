@@ -34,7 +34,7 @@ from surfid.io.base import ReadOptions
 from surfid.io.text import shorten, snippet
 from surfid.robot import forward_kinematics, tcp2sensor, transform_wrench
 from surfid.robot.model import RobotModel
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 
 NAME = "mcap"
 EXTENSIONS = (".mcap",)
@@ -318,7 +318,7 @@ def _decode_file(f, file: Path, robot, series, info, chosen, *, strict: bool = F
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    from surfid._mcap import is_complete
+    from surfid.io.mcap_records import is_complete
 
     head = f.read(8)
     if head != MAGIC:
@@ -390,7 +390,7 @@ def _decode_cut_file(f, file: Path, size: int, robot, series, info, chosen, *,
                      strict: bool, notes: list[Note] | None):
     """A bag without footer (cut short): its complete messages, like ``mcap recover``.
 
-    Records are read front to back (:func:`surfid._mcap.salvage_mcap`): every
+    Records are read front to back (:func:`surfid.io.mcap_records.salvage_mcap`): every
     complete chunk, and of the chunk cut short the messages its compression
     frame yields. A warning note names the byte offset where the file stops
     being readable; ``strict`` refuses the file instead.
@@ -398,7 +398,7 @@ def _decode_cut_file(f, file: Path, size: int, robot, series, info, chosen, *,
     from mcap.records import Schema
     from mcap_ros2.decoder import DecoderFactory
 
-    from surfid._mcap import salvage_mcap
+    from surfid.io.mcap_records import salvage_mcap
 
     if strict:
         sal = salvage_mcap(f, size, decode=False)

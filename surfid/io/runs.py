@@ -5,8 +5,8 @@ A reader parses its file into columns and hands them here:
 are not finite, non-monotonic or duplicated stamps, several runs
 concatenated), :func:`gap_note` and :func:`invalid_note` report lost samples
 and NaN/Inf rows, and :func:`build_logs` turns the columns into one
-:class:`~surfid.session.ProbeLog` per run with every note attached. Nothing
-is dropped, split or repaired without a :class:`~surfid.session.Note`, and
+:class:`~surfid.io.records.ProbeLog` per run with every note attached. Nothing
+is dropped, split or repaired without a :class:`~surfid.io.records.Note`, and
 nothing is merged silently. See ``docs/formats/adding-a-reader.md``.
 """
 
@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
 from surfid.io.text import list_lines
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 
 if TYPE_CHECKING:
     from surfid.robot.model import RobotModel

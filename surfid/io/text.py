@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from surfid.errors import LogFormatError
-from surfid.session import Note
+from surfid.io.records import Note
 
 CHUNK_BYTES = 1 << 22
 """Bytes read per chunk [B] (4 MiB): large enough that the per-chunk overhead

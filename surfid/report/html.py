@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 from surfid.report import FitData
 from surfid.report.mesh import colour
 
@@ -84,7 +84,7 @@ def wireframes(model, points: NDArray[np.float64], *, k: int = 48) -> list[list[
     if isinstance(model, Plane):
         from scipy.spatial import ConvexHull, QhullError
 
-        from surfid.workcell import frame_axes
+        from surfid.cell.frames import frame_axes
 
         f = frame_axes(model, p)
         uv = (p - f[:3, 3]) @ f[:3, :2]

@@ -2,7 +2,7 @@
 
 - ``surfaces.glb``: a glTF binary scene with one node per surface (node name =
   the surface's ``name`` in ``report.json``), each primitive bounded to its
-  probed extent (:meth:`surfid.geometry.Plane.mesh` and friends: a plane patch
+  probed extent (:meth:`surfid.fit.primitives.Plane.mesh` and friends: a plane patch
   over the convex hull of the inliers, a cylinder segment over the probed
   angle and length, a spherical cap over the probed directions);
 - ``surfaces.ply`` and ``surfaces.stl``: the same triangles in one mesh (PLY

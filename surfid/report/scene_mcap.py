@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from surfid.geometry import Cylinder, Sphere
-from surfid.geometry_math import quaternion_from_matrix
+from surfid.fit.primitives import Cylinder, Sphere
+from surfid.transforms import quaternion_from_matrix
 from surfid.report import FitData
 from surfid.report.mesh import colour
 

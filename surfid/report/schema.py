@@ -9,7 +9,7 @@ fields; anything that changes or removes a field bumps the major). The file
 :func:`surface_entry` turns a :class:`surfid.fit.SurfaceFit` into the JSON
 entry of one surface: parameters in the base frame (SI), their standard
 errors propagated from the fit's covariance, the probed extent and the object
-frame (:func:`surfid.workcell.object_frame`). Non-finite numbers (undetermined
+frame (:func:`surfid.cell.frames.object_frame`). Non-finite numbers (undetermined
 standard errors) are written as ``null``.
 """
 
@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid.errors import SurfidError
-from surfid.geometry import Cylinder, Plane, Primitive, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Primitive, Sphere
 
 __all__ = [
     "REPORT_SCHEMA",
@@ -430,7 +430,7 @@ def surface_stderr(
         undetermined).
     """
     from surfid.fit.local import local_parameters, model_from_local
-    from surfid.workcell import local_jacobian, propagate
+    from surfid.cell.frames import local_jacobian, propagate
 
     c = np.asarray(centroid, dtype=np.float64).reshape(3)
     cov = np.asarray(covariance, dtype=np.float64)
@@ -519,7 +519,7 @@ def surface_entry(
     name : str, optional
         Default ``"<kind>_<index>"``.
     nominal : mapping, optional
-        Deviation from the nominal (:func:`surfid.workcell.compare_to_nominal`).
+        Deviation from the nominal (:func:`surfid.cell.frames.compare_to_nominal`).
     source : str, optional
         Provenance for the object frame.
 
@@ -529,7 +529,7 @@ def surface_entry(
         JSON-ready (non-finite values as None).
     """
     from surfid.fit.local import residuals
-    from surfid.workcell import object_frame
+    from surfid.cell.frames import object_frame
 
     x = np.asarray(points, dtype=np.float64)
     inl = np.asarray(fit.inliers, dtype=bool)

@@ -5,7 +5,7 @@ force controller (:mod:`~surfid.sim.controller`), a pen on a spring touching
 bounded planes, cylinders and spheres (:mod:`~surfid.sim.scene`,
 :mod:`~surfid.sim.physics`), and the noisy JR3 sensor
 (:mod:`~surfid.sim.sensor`). :func:`simulate_probing` runs a session and
-returns the :class:`~surfid.session.ProbeLog`, the 1 kHz force signal and the
+returns the :class:`~surfid.io.records.ProbeLog`, the 1 kHz force signal and the
 truth; the log writers of :mod:`surfid.io` turn it into lab files. See
 ``docs/simulator.md``.
 """

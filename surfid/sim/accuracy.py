@@ -17,7 +17,7 @@ parameter within the targets below. The targets have two parts:
 
 The errors themselves are computed by the caller (the round-trip benchmark
 and the tests compute them from the truth, independently of
-:mod:`surfid.workcell`); this module only holds the numbers and applies them.
+:mod:`surfid.cell.frames`); this module only holds the numbers and applies them.
 """
 
 from __future__ import annotations

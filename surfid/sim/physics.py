@@ -33,7 +33,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from surfid.geometry import Cylinder, Plane
+from surfid.fit.primitives import Cylinder, Plane
 from surfid.robot.model import Tool
 from surfid.sim.scene import AxialBounds, CapBounds, RectBounds, Scene, SceneSurface
 
@@ -250,7 +250,7 @@ class ContactModel:
     1 mm, free length 230 mm) is pushed back 2 mm: 0.35 N/mm times 2 mm,
     minus the little the wall itself gives.
 
-    >>> from surfid.geometry import Plane
+    >>> from surfid.fit.primitives import Plane
     >>> from surfid.robot import load_robot
     >>> from surfid.sim.scene import Scene, SceneSurface
     >>> wall = SceneSurface(name="wall", primitive=Plane(normal=[0, 0, -1], offset=-0.229))

@@ -1,7 +1,7 @@
 """Simulated work-cell scenes: bounded planes, cylinders and spheres with contact data.
 
 A :class:`Scene` is a tuple of :class:`SceneSurface`, each wrapping one of the
-shared primitives of :mod:`surfid.geometry` (the same classes the fitter
+shared primitives of :mod:`surfid.fit.primitives` (the same classes the fitter
 returns) with what the simulator needs besides the shape: the contact
 stiffness [N/m], the Coulomb friction coefficient and optional bounds (a
 rectangle on a plane, an axial length on a cylinder, a cap on a sphere).
@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid.errors import SurfidError
-from surfid.geometry import Cylinder, Plane, Primitive, Sphere, primitive_from_dict
+from surfid.fit.primitives import Cylinder, Plane, Primitive, Sphere, primitive_from_dict
 from surfid.units import DEG, MM, N_PER_MM
 
 THESIS_START_DEG = (0.0, 0.0, 0.0, 90.0, 90.0, 0.0)
@@ -187,7 +187,7 @@ class SceneSurface:
     ----------
     name : str
     primitive : Plane, Cylinder or Sphere
-        The true shape (:mod:`surfid.geometry`), normals pointing out of the
+        The true shape (:mod:`surfid.fit.primitives`), normals pointing out of the
         material.
     stiffness : float
         Contact stiffness [N/m] (in series with the pen's spring).
@@ -198,7 +198,7 @@ class SceneSurface:
 
     Examples
     --------
-    >>> from surfid.geometry import Plane
+    >>> from surfid.fit.primitives import Plane
     >>> s = SceneSurface(name="wall", primitive=Plane(normal=[0, -1, 0], offset=-0.5))
     >>> p, n, d = s.closest([[0.1, 0.2, 0.3]])
     >>> p.round(6).tolist(), n.tolist(), d.round(6).tolist()

@@ -1,7 +1,7 @@
 """The JR3 wrist sensor in simulation: true wrench, gravity, zeroing, noise, drift.
 
 What the simulated sensor reports, in the right-handed frame S [N, N·m],
-moments about S's origin (the conventions of :mod:`surfid.wrench`):
+moments about S's origin (the conventions of :mod:`surfid.wrench.gravity`):
 
 .. math::
 
@@ -289,7 +289,7 @@ def sensor_readings(
     """Vectorised noise-free reading: contact + gravity(q) - gravity(reset), in S.
 
     Same as the loop's :class:`SensorModel` (without clipping), written with
-    :mod:`surfid.wrench`; used to check the loop and for offline studies.
+    :mod:`surfid.wrench.gravity`; used to check the loop and for offline studies.
 
     Parameters
     ----------
@@ -304,7 +304,7 @@ def sensor_readings(
     -------
     ndarray, shape (..., 6)
     """
-    from surfid.wrench import gravity_wrench, reset_wrench
+    from surfid.wrench.gravity import gravity_wrench, reset_wrench
 
     return (np.asarray(contact_sensor, dtype=np.float64) + gravity_wrench(robot, q, payload)
             - reset_wrench(robot, payload))

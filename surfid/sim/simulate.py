@@ -7,7 +7,7 @@ systems, thesis Figure 22), the pen-and-surface physics
 which run at the sensor rate (1 kHz by default, the JR3 decimated from 8 kHz).
 The controller reads the sensor sample taken at its own sample instant.
 
-It returns a :class:`SimResult`: the :class:`~surfid.session.ProbeLog` a reader
+It returns a :class:`SimResult`: the :class:`~surfid.io.records.ProbeLog` a reader
 would produce for the same session (SI, joint radians, right-handed S), the
 1 kHz force signal for the Pålsjö writer, and the :class:`SimTruth` (true
 contact points, normals, forces and compressions per log sample, contact
@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from surfid.robot.model import Payload, RobotModel
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 from surfid.sim.controller import ControllerParams, ForceController, LimitEvent, ScalarArm
 from surfid.sim.trajectory import Trajectory
 from surfid.sim.physics import ContactModel, PhysicsParams, resultant
@@ -623,7 +623,7 @@ def simulate_probing(
 
 
 def _reset(robot: RobotModel, payload: Payload) -> NDArray[np.float64]:
-    from surfid.wrench import reset_wrench
+    from surfid.wrench.gravity import reset_wrench
 
     return reset_wrench(robot, payload)
 

@@ -75,7 +75,7 @@ def make_archive(root: Path) -> Path:
     # selected by the pipeline (*.dat) but a surfid session file, not a lab log
     from surfid.io import read_log
     from surfid.robot import load_robot
-    from surfid.session_file import write_session
+    from surfid.io.session_file import write_session
 
     robot = load_robot("irb2000")
     [log] = read_log(root / SESSIONS[0][0], robot)

@@ -11,8 +11,8 @@ from numpy.testing import assert_allclose
 from surfid.calibration import estimate_bias_drift, free_air_mask, remove_bias_drift
 from surfid.errors import CalibrationError
 from surfid.robot import load_robot
-from surfid.session import ProbeLog
-from surfid.wrench import compensate_gravity
+from surfid.io.records import ProbeLog
+from surfid.wrench.gravity import compensate_gravity
 from tests.robot.reference import irb2000_sensor
 
 D = math.pi / 180
@@ -142,7 +142,7 @@ def test_knot_noise_factor_is_that_of_the_trimmed_mean():
     # Monte Carlo: the spread of 10 %-trimmed means of 400 Gaussian samples
     from scipy.stats import trim_mean
 
-    from surfid.calibration.bias import KNOT_NOISE_FACTOR, KNOT_TRIM
+    from surfid.wrench.bias import KNOT_NOISE_FACTOR, KNOT_TRIM
 
     x = np.random.default_rng(3).standard_normal((20000, 400))
     spread = trim_mean(x, KNOT_TRIM, axis=1).std() * math.sqrt(400)
@@ -150,7 +150,7 @@ def test_knot_noise_factor_is_that_of_the_trimmed_mean():
 
 
 def test_drift_rate_from_the_knots():
-    from surfid.calibration.bias import estimate_drift_rate
+    from surfid.wrench.bias import estimate_drift_rate
 
     rng = np.random.default_rng(7)
     t = np.cumsum(rng.uniform(5.0, 15.0, 400))

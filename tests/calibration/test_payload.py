@@ -28,8 +28,8 @@ from surfid.calibration import (
 )
 from surfid.errors import CalibrationError
 from surfid.robot import load_robot, robot_from_toml
-from surfid.session import ProbeLog
-from surfid.wrench import compensate_gravity
+from surfid.io.records import ProbeLog
+from surfid.wrench.gravity import compensate_gravity
 from tests.robot.reference import irb2000_sensor
 
 D = math.pi / 180

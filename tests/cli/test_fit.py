@@ -146,7 +146,7 @@ def test_help_lists_options(runner):
 
 def test_session_file_input_uses_its_robot(robot, tmp_path, runner):
     """A session file is read as it is; without --robot its stored description is used."""
-    from surfid.session_file import write_session
+    from surfid.io.session_file import write_session
     from tests.report.synth import synthetic_log
 
     log, truth = synthetic_log(robot, "plane", duration=6.0)

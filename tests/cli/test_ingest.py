@@ -62,7 +62,7 @@ def test_importing_the_command_module_does_not_import_numpy():
 
 def test_ingest_one_log_into_one_session(runner, logs, tmp_path, robot):
     from surfid.io import read_log
-    from surfid.session_file import read_session
+    from surfid.io.session_file import read_session
 
     out = tmp_path / "out" / "a.mcap"
     res = runner.invoke(main, ["ingest", str(logs["a"]), "-o", str(out)])
@@ -197,7 +197,7 @@ def test_ingest_a_ros2_bag_and_reingest_a_session(runner, tmp_path, logs):
         main, ["ingest", str(first), "--format", "mcap", "-o", str(as_bag)]
     )
     assert res.exit_code == 0, res.output
-    from surfid.session_file import read_session
+    from surfid.io.session_file import read_session
 
     a, _ = read_session(first)
     b, _ = read_session(again)
@@ -267,7 +267,7 @@ def test_ingest_stores_gravity_compensated_contact_wrench(runner, tmp_path, repo
     # (7.0 kg, COG 139 mm on z_S) must leave only the sensor noise (~0.7 N).
     import numpy as np
 
-    from surfid.session_file import read_session
+    from surfid.io.session_file import read_session
 
     out = tmp_path / "sweep.mcap"
     res = runner.invoke(main, ["ingest", str(repo_dir / "sample_logs" / "q5_sweep.txt"),

@@ -42,7 +42,7 @@ def plane_txt(robot, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def session_mcap(robot, tmp_path_factory):
-    from surfid.session_file import write_session
+    from surfid.io.session_file import write_session
 
     log, _ = synthetic_log(robot, "plane", duration=3.0)
     path = tmp_path_factory.mktemp("outputs") / "S.mcap"
@@ -314,9 +314,9 @@ def test_ingest_prints_each_repair_line_unless_quiet(plane_txt, tmp_path, runner
 def test_interrupted_ingest_leaves_nothing(plane_txt, tmp_path, runner, monkeypatch):
     # Ctrl-C while the second of two sessions is written: no session, no temporary
     # file, and the output folder it created is gone
-    import surfid.session_file
+    import surfid.io.session_file
 
-    real = surfid.session_file.write_session
+    real = surfid.io.session_file.write_session
     calls = []
 
     def second_interrupted(log, path, *args, **kwargs):
@@ -326,7 +326,7 @@ def test_interrupted_ingest_leaves_nothing(plane_txt, tmp_path, runner, monkeypa
             raise KeyboardInterrupt
         return real(log, path, *args, **kwargs)
 
-    monkeypatch.setattr(surfid.session_file, "write_session", second_interrupted)
+    monkeypatch.setattr(surfid.io.session_file, "write_session", second_interrupted)
     src = tmp_path / "in"
     src.mkdir()
     for name in ("a.txt", "b.txt"):

@@ -270,8 +270,8 @@ def test_contact_segment_validates_ranges():
 
 
 def test_filtered_contact_wrench_recovers_contact_without_lag(robot, rng):
-    from surfid.session import ProbeLog
-    from surfid.wrench import gravity_wrench, reset_wrench
+    from surfid.io.records import ProbeLog
+    from surfid.wrench.gravity import gravity_wrench, reset_wrench
 
     n = 1200
     t = np.arange(n) * DT

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 
 from surfid.fit.crlb import probing_crlb
-from surfid.geometry import Plane
+from surfid.fit.primitives import Plane
 from surfid.sim.sensor import NoiseStream, SensorNoise
 
 SIGMA = 0.7  # [N] white force noise per axis and sample

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from surfid.fit import fit_cylinder, fit_sphere, local_parameters, perturb_normals, refine
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 
 DEG = math.pi / 180.0
 SD = 3e-4  # [m]

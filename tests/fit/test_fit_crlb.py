@@ -8,7 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from surfid.fit import crlb, perturb_normals
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 
 DEG = np.pi / 180
 

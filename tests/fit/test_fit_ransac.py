@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 
 from surfid.errors import FitError
 from surfid.fit import RansacResult, ransac
-from surfid.geometry import Plane
+from surfid.fit.primitives import Plane
 
 
 @pytest.mark.parametrize(

@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 
 from surfid.errors import FitError
 from surfid.fit import SurfaceFit, crlb, refine
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 
 DEG = np.pi / 180
 

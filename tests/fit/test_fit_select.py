@@ -14,7 +14,7 @@ from surfid.fit import (
     fit_surface,
     select_model,
 )
-from surfid.geometry import Cylinder, Plane
+from surfid.fit.primitives import Cylinder, Plane
 
 
 def _board(rng, n=2000):

@@ -727,7 +727,7 @@ def _check_success(case, prepared, result, problems) -> None:
         made = sorted(made)
         if not made:
             problems.append(("bad_output", "exit 0 but no session file written"))
-        from surfid.session_file import read_session
+        from surfid.io.session_file import read_session
 
         for rel in made:
             try:

@@ -175,7 +175,7 @@ def _mat_bytes(exc_log) -> bytes:
 
 
 def _session_bytes(log) -> bytes:
-    from surfid.session_file import write_session
+    from surfid.io.session_file import write_session
 
     with tempfile.TemporaryDirectory(prefix="surfid-fuzz-seed-") as d:
         p = Path(d) / "session.mcap"

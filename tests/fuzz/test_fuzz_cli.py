@@ -420,7 +420,7 @@ def test_checker_flags_a_modified_input(monkeypatch):
 
 def test_checker_flags_partial_output_and_unclear_errors(monkeypatch):
     seeds()  # built with the real readers, before any is replaced
-    import surfid.session_file
+    import surfid.io.session_file
     from surfid.errors import SurfidError
 
     def half(log, path, robot, **kwargs):
@@ -428,7 +428,7 @@ def test_checker_flags_partial_output_and_unclear_errors(monkeypatch):
         (Path(path).parent / ".stray.tmp").write_bytes(b"x")
         raise SurfidError("disk full")
 
-    monkeypatch.setattr(surfid.session_file, "write_session", half)
+    monkeypatch.setattr(surfid.io.session_file, "write_session", half)
     outcome = _run(Case(command="ingest", seed="exc", mutation="none"))
     assert outcome.status == "partial_output", outcome
     assert any("does not name the input" in p for p in outcome.problems), outcome

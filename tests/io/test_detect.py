@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import surfid.io as sio
 from surfid.errors import LogFormatError, SurfidError, UnknownFormatError
 from surfid.io.base import ReadOptions
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 LOGS = Path(__file__).resolve().parents[1] / "data" / "logs"
 VALID = {

@@ -13,7 +13,7 @@ from surfid.errors import LogFormatError
 from surfid.io import exc, text
 from surfid.io.base import ReadOptions
 from surfid.robot import joints_from_motors
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 # lab-logs.md, section 1: the example row (its "..." filled with zeros): the
 # thesis start pose q = (0, 0, 0, 90 deg, 90 deg, 0) with the default gear ratios.

@@ -14,7 +14,7 @@ import pytest
 from surfid.errors import LogFormatError
 from surfid.io import detect_format, read_log
 from surfid.io.base import ReadOptions
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 COLS = "t q1 q2 q3 q4 q5 q6 fx fy fz mx my mz"
 START = [0.0, 0.0, 0.0, 141.3717, 125.6637, -125.6637]  # motor rad, thesis start pose
@@ -204,7 +204,7 @@ def test_ros2_wrench_beyond_range_is_not_aligned(tmp_path, robot):
 
 
 def test_session_file_values_are_checked_like_any_reader(tmp_path, robot):
-    from surfid.session_file import write_session
+    from surfid.io.session_file import write_session
 
     n = 20
     q = np.tile(np.radians([0, 0, 0, 90, 90, 0]), (n, 1))
@@ -317,7 +317,7 @@ def test_a_long_header_line_of_blanks_is_read_quickly(tmp_path, robot):
 
 def test_bias_drift_skips_knots_that_overflow(robot):
     # was: ValueError from PchipInterpolator in BiasDrift.offset
-    from surfid.calibration.bias import estimate_bias_drift
+    from surfid.wrench.bias import estimate_bias_drift
 
     n = 2000
     t = np.arange(n) * 0.005

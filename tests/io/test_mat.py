@@ -12,7 +12,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 from surfid.errors import LogFormatError
 from surfid.io import exc, mat
 from surfid.io.base import ReadOptions
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 
 def read(path, robot, **opts):

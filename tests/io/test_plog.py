@@ -12,7 +12,7 @@ from surfid.errors import LogFormatError
 from surfid.io import plog
 from surfid.io.base import ReadOptions
 from surfid.robot import joints_from_motors
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 HEADER = (
     "#PALSJO 1\n#robot irb2000\n#start 2000-10-03T10:15:00\n"

@@ -16,7 +16,7 @@ from surfid.io import detect_format, read_log
 from surfid.io.base import ReadOptions
 from surfid.io.ros2 import read, sniff
 from surfid.robot import forward_kinematics
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 # strategies
 garbage = st.binary(max_size=2048)
@@ -418,7 +418,7 @@ def test_topic_choice_and_errors(tmp_path, robot):
 
 
 def test_a_surfid_session_reads_as_a_ros2_bag(tmp_path, robot):
-    from surfid.session_file import write_session
+    from surfid.io.session_file import write_session
 
     rng = np.random.default_rng(5)
     n = 60

@@ -24,7 +24,7 @@ from surfid.cli import main
 from surfid.errors import LogFormatError, SurfidError
 from surfid.io import read_log
 from surfid.io.base import ReadOptions
-from surfid.session_file import read_session
+from surfid.io.session_file import read_session
 from tests.io.test_ros2 import joints_and_wrench, write_bag
 
 FRACTIONS = (0.10, 0.50, 0.90, 0.99)
@@ -110,7 +110,7 @@ def test_session_cut_recovers_the_prefix_with_a_warning(session, tmp_path, fract
     if fraction < 0.99:  # 99 %: in the summary, every sample is there
         assert log.n < full.n
     if fraction == 0.5:  # the per-message decoder (the fallback) recovers the same
-        from surfid.session_file import _read_session
+        from surfid.io.session_file import _read_session
 
         slow, slow_meta = _read_session(cut, fast=False)
         same_prefix(slow, log)

@@ -1,6 +1,6 @@
 """Synthetic probing logs for the report, pipeline and CLI tests.
 
-:func:`synthetic_log` builds a :class:`~surfid.session.ProbeLog` without the
+:func:`synthetic_log` builds a :class:`~surfid.io.records.ProbeLog` without the
 simulator: tip-ball centres on a known surface (offset by the tip radius),
 the tool axis along the inward normal, inverse kinematics for the joints and
 the sensor reading of a 4 N contact plus gravity (zeroed at the reset pose)
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 
 
 def _surface_path(kind: str, n: int, start_tcp: np.ndarray):
@@ -56,8 +56,8 @@ def synthetic_log(robot, kind: str = "plane", *, duration: float = 12.0, rate: f
     """
     from surfid.robot import forward_kinematics, inverse_kinematics
     from surfid.robot.kinematics import tcp2sensor
-    from surfid.session import ProbeLog
-    from surfid.wrench import gravity_wrench, reset_wrench
+    from surfid.io.records import ProbeLog
+    from surfid.wrench.gravity import gravity_wrench, reset_wrench
 
     rng = np.random.default_rng(seed)
     q_start = np.radians([0.0, 0.0, 0.0, 90.0, 90.0, 0.0])

@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 from surfid.report.html import viewer_data, wireframes
 
 

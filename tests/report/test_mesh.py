@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 
 
 def _model(s):

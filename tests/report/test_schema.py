@@ -75,7 +75,7 @@ def test_json_safe_non_finite_to_null():
 
 def test_plane_offset_stderr_includes_the_lever_arm():
     """n·x = offset far from the origin: the tilt error moves the offset by |p| * tilt."""
-    from surfid.geometry import Plane
+    from surfid.fit.primitives import Plane
 
     model = Plane(normal=[0.0, -1.0, 0.0], offset=-1.0)
     centroid = np.array([2.0, 1.0, 0.0])
@@ -92,7 +92,7 @@ def test_plane_offset_stderr_includes_the_lever_arm():
 
 
 def test_undetermined_parameters_become_null():
-    from surfid.geometry import Sphere
+    from surfid.fit.primitives import Sphere
 
     model = Sphere(center=[0.0, 0.0, 0.0], radius=0.1)
     cov = np.diag([1e-8, 1e-8, 1e-8, np.inf])

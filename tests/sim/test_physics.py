@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 from surfid.robot import forward_kinematics
 from surfid.sim import (
     THESIS_START,
@@ -26,7 +26,7 @@ from surfid.sim import (
     simulate_probing,
 )
 from surfid.sim.physics import _Kernel, resultant
-from surfid.wrench import compensate_gravity
+from surfid.wrench.gravity import compensate_gravity
 
 points = st.lists(st.floats(-0.3, 0.3), min_size=3, max_size=3)
 

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from surfid.geometry import Cylinder, Plane, Sphere
+from surfid.fit.primitives import Cylinder, Plane, Sphere
 from surfid.robot import forward_kinematics
 from surfid.sim import (
     THESIS_START,

@@ -8,7 +8,7 @@ import pytest
 from surfid.robot import load_robot
 from surfid.sim import Scene, SensorNoise, joint_trajectory, sensor_readings, simulate_probing
 from surfid.sim.sensor import NoiseStream, draw_noise
-from surfid.wrench import compensate_gravity, gravity_wrench, reset_wrench
+from surfid.wrench.gravity import compensate_gravity, gravity_wrench, reset_wrench
 
 
 def test_white_noise_statistics():
@@ -62,7 +62,7 @@ def test_stream_chunks_do_not_change_the_noise():
 
 def test_readings_follow_the_wrench_conventions(robot):
     # a joint trajectory through several orientations, in free air, no noise:
-    # the log equals gravity(q) - reset, exactly as surfid.wrench defines them
+    # the log equals gravity(q) - reset, exactly as surfid.wrench.gravity defines them
     t = np.array([0.0, 3.0, 7.0, 11.0, 12.0])  # below the 50 deg/s limit
     q = np.radians([[0, 0, 0, 0, -90, 0], [10, 20, -5, 30, -30, 45],
                     [-20, -10, 30, -60, 20, -90], [0, 0, 0, 0, 90, 0], [0, 0, 0, 0, 90, 0]])

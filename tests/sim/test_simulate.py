@@ -17,7 +17,7 @@ from surfid.sim import (
     simulate_payload_sweep,
     simulate_probing,
 )
-from surfid.wrench import compensate_gravity
+from surfid.wrench.gravity import compensate_gravity
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +109,7 @@ def test_truth_is_consistent(robot, cylinder_runs):
 
 def _short(robot, seed, noise=None):
     """8 s on a board 5 mm in front of the tool: search, touch, reorient."""
-    from surfid.geometry import Plane
+    from surfid.fit.primitives import Plane
     from surfid.sim import Scene, SceneSurface
 
     start = forward_kinematics(robot, np.radians([0, 0, 0, 90, 90, 0]), "tcp")[:3, 3]
@@ -208,7 +208,7 @@ def test_payload_sweep(robot):
 def test_limit_events_become_notes(robot):
     # the thesis start pose is 10 deg from the q5 limit: a plane needing a
     # 30 deg yaw towards -x makes limitedjoints hold the references
-    from surfid.geometry import Plane
+    from surfid.fit.primitives import Plane
     from surfid.sim import Scene, SceneSurface
 
     start = forward_kinematics(robot, np.radians([0, 0, 0, 90, 90, 0]), "tcp")[:3, 3]

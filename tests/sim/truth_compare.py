@@ -2,8 +2,8 @@
 
 Shared by the end-to-end tests (sample logs and the simulate -> ingest -> fit round
 trip). Written from the definitions (distance of a point to a plane, a cylinder, a
-sphere; angle between directions), not with :mod:`surfid.geometry` or
-:mod:`surfid.workcell`, which are what the tests check.
+sphere; angle between directions), not with :mod:`surfid.fit.primitives` or
+:mod:`surfid.cell.frames`, which are what the tests check.
 """
 
 from __future__ import annotations

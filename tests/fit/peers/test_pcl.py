@@ -41,7 +41,7 @@ from surfid.fit import (
     fit_surface,
     perturb_normals,
 )
-from surfid.geometry import Cylinder, Sphere
+from surfid.fit.primitives import Cylinder, Sphere
 
 DATA = Path(__file__).parent / "data"
 DEG = np.pi / 180.0

@@ -1,7 +1,7 @@
 """Slow drift of the force/torque sensor's offset (bias), estimated in free air.
 
 The JR3 offset wanders with temperature during a session. In free air the
-gravity-compensated wrench (:func:`surfid.wrench.compensate_gravity`) should be
+gravity-compensated wrench (:func:`surfid.wrench.gravity.compensate_gravity`) should be
 zero; whatever remains is the offset. :func:`estimate_bias_drift` takes the
 10 %-trimmed mean of the compensated wrench over every free-air stretch
 (before, between and after contacts; long stretches in chunks): nearly as
@@ -10,8 +10,8 @@ times the samples for the same precision) and robust to spikes. It
 interpolates the knots smoothly across
 the contacts (PCHIP, or linear; constant before the first and after the last
 knot) and reports the drift size. :func:`remove_bias_drift` subtracts it from
-a :class:`~surfid.session.ProbeLog` and records a provenance
-:class:`~surfid.session.Note`.
+a :class:`~surfid.io.records.ProbeLog` and records a provenance
+:class:`~surfid.io.records.Note`.
 
 The estimate is only as good as the payload model: a wrong mass or COG leaves
 a pose-dependent residual that would be read as drift, so calibrate the
@@ -28,13 +28,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_joints, as_wrench
-from surfid.calibration._records import frozen
-from surfid.calibration.selection import _usable_samples
+from surfid._records import frozen
 from surfid.errors import CalibrationError
-from surfid.filtering import dilate_mask, lowpass, stretches
+from surfid.wrench.filtering import dilate_mask, lowpass, stretches
 from surfid.robot.model import Payload, RobotModel
-from surfid.session import Note, ProbeLog
-from surfid.wrench import WRENCH_LABELS, compensate_gravity
+from surfid.io.records import Note, ProbeLog
+from surfid.wrench.gravity import WRENCH_LABELS, compensate_gravity
 
 KNOT_TRIM = 0.1
 """Fraction cut from each end of a free-air chunk's sorted values before
@@ -44,6 +43,14 @@ KNOT_NOISE_FACTOR = 1.03
 """Standard error of a knot in units of sigma / sqrt(samples): the 10 %-trimmed
 mean of Gaussian noise has an asymptotic efficiency of about 0.94 against the
 mean, so 1 / sqrt(0.94) (the median's factor is sqrt(pi / 2) = 1.25)."""
+
+
+def usable_samples(t, q, w, valid) -> NDArray[np.bool_]:
+    """Samples with finite time, joints and wrench (and ``valid``, if given), shape (n,)."""
+    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
+    if valid is not None:
+        ok &= np.asarray(valid, bool)
+    return ok
 
 
 def estimate_drift_rate(knot_times: ArrayLike, knots: ArrayLike, knot_sigma: ArrayLike, *,
@@ -249,7 +256,7 @@ def free_air_mask(
     t = np.asarray(t, dtype=np.float64)
     q = as_joints(q)
     w = as_wrench(wrench_s, "wrench_s")
-    ok = _usable_samples(t, q, w, valid)
+    ok = usable_samples(t, q, w, valid)
     comp = np.full_like(w, np.nan)
     comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
     comp = lowpass(t, comp, cutoff=smooth_hz, valid=ok)
@@ -321,7 +328,7 @@ def estimate_bias_drift(
     t = np.asarray(t, dtype=np.float64)
     q = as_joints(q)
     w = as_wrench(wrench_s, "wrench_s")
-    ok = _usable_samples(t, q, w, valid)
+    ok = usable_samples(t, q, w, valid)
     comp = np.full_like(w, np.nan)
     comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
     offset = None
@@ -376,7 +383,7 @@ BIAS_DRIFT_RATE = 0.04
 beyond the free-air knots (0.16 N after 16 s, 0.25 N after 40 s): a rough
 JR3 temperature drift (0.5 N over a few minutes, as the simulator's default
 process would give without its thermal lag). Each run's own knots refine it
-(:func:`surfid.calibration.bias.estimate_drift_rate`; the prior weighs as
+(:func:`surfid.wrench.bias.estimate_drift_rate`; the prior weighs as
 :data:`BIAS_PRIOR_KNOTS` interior knots). The offset in contact is not
 observable, so its uncertainty enters the reported standard errors
 (:func:`add_offset_covariance`)."""
@@ -391,12 +398,12 @@ def offset_terms(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
     and the squared drift rate [N²/s] of the run.
 
     Returns shape (n, 5): the standard uncertainty of the offset at the knots
-    (:data:`~surfid.calibration.bias.KNOT_NOISE_FACTOR` sigma / sqrt(samples
+    (:data:`~surfid.wrench.bias.KNOT_NOISE_FACTOR` sigma / sqrt(samples
     per knot), the noise of a trimmed mean); the drift "age": the time to the
     nearest knot (a Brownian-bridge equivalent ``d1 d2 / (d1 + d2)`` between
     two knots); and the random-walk rate squared, estimated from how well the
     run's knots predict each other with :data:`BIAS_DRIFT_RATE` as the prior
-    (:func:`~surfid.calibration.bias.estimate_drift_rate`). Without an
+    (:func:`~surfid.wrench.bias.estimate_drift_rate`). Without an
     estimate, no knot noise, the age is the time since the start of the run
     (the sensor was zeroed at the reset pose before it) and the rate the prior.
     """
@@ -456,7 +463,7 @@ def remove_bias_drift(
     Examples
     --------
     >>> from surfid.robot import load_robot
-    >>> from surfid.wrench import gravity_wrench, reset_wrench
+    >>> from surfid.wrench.gravity import gravity_wrench, reset_wrench
     >>> robot = load_robot("irb2000")
     >>> t = np.arange(0, 20, 0.005)
     >>> q = np.zeros((t.size, 6)); q[:, 4] = np.radians(30)

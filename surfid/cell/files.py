@@ -1,6 +1,6 @@
 """Work-cell files: ``cell.toml`` (written and read back), an ABB RAPID module, ROS 2 transforms.
 
-The object frames of :mod:`surfid.workcell` in the formats controllers and
+The object frames of :mod:`surfid.cell.frames` in the formats controllers and
 lab scripts load (``docs/fit.md``, "Work-cell calibration"):
 
 - :func:`cell_toml` / :func:`read_cell`: surfid's own ``cell.toml``, every
@@ -28,7 +28,7 @@ import numpy as np
 
 from surfid.errors import SurfidError
 from surfid.units import MM
-from surfid.workcell import CELL_SCHEMA_VERSION, ObjectFrame
+from surfid.cell.frames import CELL_SCHEMA_VERSION, ObjectFrame
 
 
 def _identifier(name: str, used: set[str], max_len: int = 32) -> str:
@@ -255,8 +255,8 @@ def rapid_module(
 
     Examples
     --------
-    >>> from surfid.geometry import Sphere
-    >>> from surfid.workcell import object_frame
+    >>> from surfid.fit.primitives import Sphere
+    >>> from surfid.cell.frames import object_frame
     >>> f = object_frame(Sphere(center=[1, 0, 0.5], radius=0.1), [[1, 0, 0.6]], name="ball")
     >>> [ln.strip() for ln in rapid_module([f]).splitlines() if "wobjdata" in ln][0]
     'PERS wobjdata wobj_ball := [FALSE, TRUE, "", [[1000, 0, 500], [1, 0, 0, 0]], [[0, 0, 0], [1, 0, 0, 0]]];'
@@ -316,7 +316,7 @@ def ros2_static_yaml(frames: Sequence[ObjectFrame], *, parent: str = "base") -> 
     lines = [
         "# Object frames identified by surfid, as ROS 2 static transforms (m; quaternion x, y, z, w).",
         "# Publish one with the command above its entry, or load the list in a launch file",
-        "# (see surfid.cell_files.ros2_launch_py / docs/fit.md).",
+        "# (see surfid.cell.files.ros2_launch_py / docs/fit.md).",
         "static_transforms:",
     ]
     for f, name in zip(frames, names, strict=True):

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from surfid.session import ProbeLog
+from surfid.io.records import ProbeLog
 
 
 BIAS_MARGIN = 0.3
@@ -31,8 +31,8 @@ def free_air_samples(robot, log: ProbeLog, cutoff: float, seg_params) -> np.ndar
     whole log would be the contact force, not the offset.
     """
     from surfid.contact.segment import hysteresis
-    from surfid.filtering import lowpass_wrench
-    from surfid.wrench import compensate_gravity
+    from surfid.wrench.filtering import lowpass_wrench
+    from surfid.wrench.gravity import compensate_gravity
 
     valid = np.asarray(log.valid, bool)
     comp = compensate_gravity(robot, np.where(valid[:, None], log.q, 0.0), log.wrench)

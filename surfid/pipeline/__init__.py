@@ -3,19 +3,19 @@
 :func:`run_fit` chains the library steps, run by run:
 
 1. read: any lab log (:func:`surfid.io.read_log`, format detected) or a
-   session file, one :class:`~surfid.session.ProbeLog` per run;
+   session file, one :class:`~surfid.io.records.ProbeLog` per run;
 2. wrench: the slow sensor-bias drift is estimated in free air and removed
    (:func:`surfid.calibration.remove_bias_drift`), then gravity is compensated
-   (:func:`surfid.wrench.compensate_gravity`);
+   (:func:`surfid.wrench.gravity.compensate_gravity`);
 3. filter: zero-phase low-pass of the contact wrench
-   (:func:`surfid.filtering.lowpass_wrench`);
+   (:func:`surfid.wrench.filtering.lowpass_wrench`);
 4. segment: contacts by hysteresis on the normal force
    (:func:`surfid.contact.segment_contacts`);
 5. geometry: contact points, outward normals and weights
    (:func:`surfid.contact.contact_geometry`);
 6. fit: sequential extraction of planes, cylinders and spheres with model
    selection (:func:`surfid.fit.extract_surfaces`), then the comparison with
-   the nominal placement if given (:mod:`surfid.workcell`);
+   the nominal placement if given (:mod:`surfid.cell.frames`);
 7. outputs: ``report.json``, ``report.html``, ``surfaces.glb/.ply/.stl``,
    ``contacts.ply`` (+ ``contacts_mesh.ply``), ``scene.mcap``, ``cell.toml``,
    ``cell.mod`` and ``cell_tf.yaml``.
@@ -43,8 +43,8 @@ import numpy as np
 
 from surfid.errors import FitError, PipelineError, SurfidError, name_input
 from surfid.fit.probing import autocorrelation_time
-from surfid.geometry import KINDS
-from surfid.session import Note, ProbeLog
+from surfid.fit.primitives import KINDS
+from surfid.io.records import Note, ProbeLog
 
 __all__ = [
     "OUTPUT_FILES",
@@ -78,7 +78,7 @@ class FitOptions:
     Attributes
     ----------
     cutoff_hz : float or None
-        Wrench low-pass cut-off [Hz]; None: :data:`surfid.filtering.DEFAULT_CUTOFF_HZ`.
+        Wrench low-pass cut-off [Hz]; None: :data:`surfid.wrench.filtering.DEFAULT_CUTOFF_HZ`.
     remove_bias : bool
         Estimate and remove the sensor-bias drift in free air.
     estimator : {"auto", "tool", "force"}
@@ -307,11 +307,11 @@ def analyse_logs(
         not move while its reference does (:func:`surfid.io.faults.check_faults`).
     """
     from surfid.calibration import remove_bias_drift
-    from surfid.calibration.bias import offset_terms
+    from surfid.wrench.bias import offset_terms
     from surfid.contact import SegmentParams, contact_geometry, segment_contacts
-    from surfid.contact.free_air import free_air_samples
+    from surfid.wrench.free_air import free_air_samples
     from surfid.errors import CalibrationError
-    from surfid.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
+    from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
     from surfid.fit import extract_surfaces
     from surfid.io.faults import check_faults
     from surfid.fit.consistency import correlated_order
@@ -325,7 +325,7 @@ def analyse_logs(
     )
     from surfid.fit.select import with_flatness
     from surfid.report import FitData
-    from surfid.wrench import compensate_gravity
+    from surfid.wrench.gravity import compensate_gravity
 
     opts = (options or FitOptions()).with_floor_from(robot)
     col = collector or _Collector()
@@ -807,7 +807,7 @@ def identify(
     nominals = None
     if nominal is not None:
         from surfid.io import check_input
-        from surfid.workcell import load_nominal
+        from surfid.cell.frames import load_nominal
 
         check_input(nominal)  # a named pipe would block
         nominals = load_nominal(nominal, robot=robot)
@@ -829,7 +829,7 @@ def identify(
         raise name_input(err, input_path) from None
 
     # surfaces, nominal comparison
-    from surfid.workcell import compare_to_nominal, match_nominal
+    from surfid.cell.frames import compare_to_nominal, match_nominal
 
     surfaces = []
     used_nominal: set[str] = set()
@@ -1029,8 +1029,8 @@ def _write_outputs(tmp: Path, report: dict, data, opts: FitOptions, col: _Collec
         files.append(write_scene(tmp / "scene.mcap", report, data))
     t2 = time.perf_counter()
     if opts.write_cell and data.fits:
-        from surfid.cell_files import cell_toml, rapid_module, ros2_static_yaml
-        from surfid.workcell import frames_from_report
+        from surfid.cell.files import cell_toml, rapid_module, ros2_static_yaml
+        from surfid.cell.frames import frames_from_report
 
         frames = frames_from_report(report, source=str(input_path))
         payload = dict(report["payload"])

@@ -1,6 +1,6 @@
 """The canonical session file: one probing run as a ROS 2 MCAP file.
 
-:func:`write_session` stores a :class:`~surfid.session.ProbeLog` as an MCAP
+:func:`write_session` stores a :class:`~surfid.io.records.ProbeLog` as an MCAP
 file with profile ``ros2`` (``ros2msg`` schemas, ``cdr`` messages only) that
 Foxglove, PlotJuggler and the ``rosbags`` library open as it is;
 :func:`read_session` reads it back, fast: the message layouts are fixed, so
@@ -10,7 +10,7 @@ operation per chunk instead of decoding message by message (with a per-message
 up to its last complete sample, with a warning (``strict`` refuses it). Topics,
 metadata records, the time origin and the validity encoding are documented in
 ``docs/session-file.md``. The record-level MCAP writing and reading machinery
-is in the private :mod:`surfid._mcap`.
+is in the private :mod:`surfid.io.mcap_records`.
 
 The module is also the ``"session"`` reader of :mod:`surfid.io` (``NAME``,
 ``EXTENSIONS``, :func:`sniff`, :func:`read`).
@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from surfid import __version__
-from surfid._mcap import (
+from surfid.io.mcap_records import (
     JOINT_STATE,
     MAGIC,
     TF_MESSAGE,
@@ -56,12 +56,12 @@ from surfid._mcap import (
     quaternion_from_matrix,
     salvage_mcap,
 )
-from surfid._mcap import write_mcap as _write_mcap
+from surfid.io.mcap_records import write_mcap as _write_mcap
 from surfid.errors import LogFormatError
 from surfid.io.text import snippet
 from surfid.robot.kinematics import forward_kinematics, tcp2sensor
 from surfid.robot.model import RobotModel
-from surfid.session import Note, ProbeLog
+from surfid.io.records import Note, ProbeLog
 
 if TYPE_CHECKING:
     from surfid.io.base import ReadOptions

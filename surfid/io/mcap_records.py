@@ -3,7 +3,7 @@
 Writing: CDR message layouts (template bytes plus field offsets), MCAP record
 serialisation and the vectorised chunk writer (:func:`write_mcap`). Reading:
 the vectorised per-chunk gather of fixed-layout messages and the per-message
-``mcap_ros2`` fallback (:class:`ChunkReader`). :mod:`surfid.session_file`
+``mcap_ros2`` fallback (:class:`ChunkReader`). :mod:`surfid.io.session_file`
 owns the format itself (topics, metadata, time base); see
 ``docs/session-file.md``.
 """

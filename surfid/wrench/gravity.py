@@ -15,7 +15,7 @@ holds ``true - reset`` (``ProbeLog.wrench``). The contact wrench is therefore
 
 with ``w_gravity(q) = [m R^T g; c x (m R^T g)]`` (``R`` the orientation of S
 in base, ``g = (0, 0, -g)`` in base, ``c`` the centre of gravity in S) and
-``w_offset`` whatever bias remains (see :mod:`surfid.calibration.bias`).
+``w_offset`` whatever bias remains (see :mod:`surfid.wrench.bias`).
 :func:`gravcomp_thesis` reproduces the thesis' own procedure (Appendix A.3)
 for comparison. Conventions and the calibration procedure: ``docs/wrench.md``.
 """
