@@ -1,4 +1,4 @@
-# ruff: noqa: T201 - a benchmark prints its tables
+
 """Accuracy, robustness, calibration and speed of surface fitting (surfid.fit).
 
 Run ``python benchmarks/bench_fit.py`` (full: 500 seeds for accuracy, 20 for

@@ -175,8 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     import pandas as pd
 
     from surfid.io import read_log
-    from surfid.robot import load_robot
     from surfid.io.session_file import read_session, write_session
+    from surfid.robot import load_robot
 
     robot = load_robot("irb2000")
     tmp = Path(tempfile.mkdtemp(prefix="surfid-bench-"))

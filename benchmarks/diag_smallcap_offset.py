@@ -48,10 +48,10 @@ import bench_smallcap as bench  # noqa: E402
 import surfid.fit.probing as probing  # noqa: E402
 from surfid.calibration import remove_bias_drift  # noqa: E402
 from surfid.contact import SegmentParams  # noqa: E402
-from surfid.wrench.free_air import free_air_samples  # noqa: E402
-from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ  # noqa: E402
 from surfid.fit.local import local_parameters, normal_equations, residuals  # noqa: E402
 from surfid.io import read_log  # noqa: E402
+from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ  # noqa: E402
+from surfid.wrench.free_air import free_air_samples  # noqa: E402
 
 
 def propagate(fit, x, n, w, f, rot, use_force, b, robot):

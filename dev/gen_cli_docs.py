@@ -8,7 +8,6 @@ import click
 
 from surfid.cli import COMMANDS, main
 
-
 FILES_SECTION = [
     "## Exit status, inputs and outputs (every command)",
     "",

@@ -6,7 +6,7 @@
 
 import warnings
 
-from surfid.fit.primitives import (  # noqa: F401 - re-exported
+from surfid.fit.primitives import (
     KINDS,
     Cylinder,
     Kind,

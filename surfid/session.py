@@ -6,7 +6,7 @@
 
 import warnings
 
-from surfid.io.records import (  # noqa: F401 - re-exported
+from surfid.io.records import (
     Note,
     NoteKind,
     ProbeLog,

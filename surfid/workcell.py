@@ -6,7 +6,7 @@
 
 import warnings
 
-from surfid.cell.frames import (  # noqa: F401 - re-exported
+from surfid.cell.frames import (
     CELL_SCHEMA_VERSION,
     FREE_AXES,
     NominalError,

@@ -126,7 +126,7 @@ def _finishes(fn, seconds=10.0):
     def run():
         try:
             box["value"] = fn()
-        except BaseException as err:  # noqa: BLE001 - handed to the test
+        except BaseException as err:
             box["error"] = err
 
     t = threading.Thread(target=run, daemon=True)

@@ -16,6 +16,7 @@ import pytest
 from surfid.io.records import Note, ProbeLog
 from surfid.io.session_file import write_session
 
+
 def _check(tool: Path, *files: Path) -> str:
     proc = subprocess.run(
         [str(tool), *map(str, files)],

@@ -164,8 +164,8 @@ def test_bad_kinds(robot):
 def test_reader_notes_and_own_warnings_reach_the_report(robot):
     from dataclasses import replace
 
-    from surfid.pipeline import _Collector
     from surfid.io.records import Note
+    from surfid.pipeline import _Collector
 
     log, _ = synthetic_log(robot, "plane", duration=6.0)
     q = np.array(log.q)

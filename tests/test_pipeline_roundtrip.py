@@ -17,11 +17,11 @@ import pytest
 
 from surfid.contact import SegmentParams
 from surfid.fit import extract_surfaces
+from surfid.fit.probing import add_offset_covariance
+from surfid.io.records import ProbeLog
+from surfid.pipeline import FitOptions, identify
 from surfid.wrench.bias import BIAS_DRIFT_RATE, offset_sigma
 from surfid.wrench.free_air import free_air_samples
-from surfid.fit.probing import add_offset_covariance
-from surfid.pipeline import FitOptions, identify
-from surfid.io.records import ProbeLog
 
 
 @pytest.fixture(scope="module")

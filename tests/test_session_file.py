@@ -15,7 +15,6 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
-from surfid.robot import forward_kinematics
 from surfid.io.records import Note, ProbeLog
 from surfid.io.session_file import (
     LIBRARY_PREFIX,
@@ -28,6 +27,7 @@ from surfid.io.session_file import (
     sniff,
     write_session,
 )
+from surfid.robot import forward_kinematics
 
 # strategies
 garbage = st.binary(max_size=2048)

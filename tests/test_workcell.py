@@ -10,8 +10,6 @@ import tomllib
 import numpy as np
 import pytest
 
-from surfid.fit.primitives import Cylinder, Plane, Sphere
-from surfid.transforms import matrix_from_quaternion
 from surfid.cell.files import cell_toml, rapid_module, read_cell, ros2_launch_py, ros2_static_yaml
 from surfid.cell.frames import (
     NominalError,
@@ -23,6 +21,8 @@ from surfid.cell.frames import (
     object_frame,
     rotation_vector,
 )
+from surfid.fit.primitives import Cylinder, Plane, Sphere
+from surfid.transforms import matrix_from_quaternion
 from tests.report.synth import write_synthetic
 
 
@@ -94,8 +94,8 @@ def test_rotation_vector_round_trip(angle, rng):
 
 def test_frame_stderr_matches_monte_carlo(rng):
     """Propagated frame standard errors agree with sampling the local parameters."""
-    from surfid.fit.local import model_from_local
     from surfid.cell.frames import _pose_delta
+    from surfid.fit.local import model_from_local
 
     model = Plane(normal=[0.0, -1.0, 0.2], offset=-0.4)
     pts = model.project(rng.uniform([0.6, 0.3, 1.4], [1.0, 0.5, 1.7], (400, 3)))

@@ -3,12 +3,6 @@
 See ``docs/wrench.md`` for the procedure a lab should follow.
 """
 
-from surfid.wrench.bias import (
-    BiasDrift,
-    estimate_bias_drift,
-    free_air_mask,
-    remove_bias_drift,
-)
 from surfid.calibration.mount import MOUNT_PARAMETERS, MountFit, fit_mount
 from surfid.calibration.observability import Resolution, Unobservable
 from surfid.calibration.payload import (
@@ -21,6 +15,12 @@ from surfid.calibration.payload import (
 )
 from surfid.calibration.selection import SampleSelection, select_quasi_static
 from surfid.calibration.thesis import ThesisPayloadEstimate, thesis_payload
+from surfid.wrench.bias import (
+    BiasDrift,
+    estimate_bias_drift,
+    free_air_mask,
+    remove_bias_drift,
+)
 
 __all__ = [
     "MOUNT_PARAMETERS",

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from surfid._validate import as_joints, as_wrench
 from surfid._records import frozen, json_finite, json_float, json_floats
+from surfid._validate import as_joints, as_wrench
 from surfid.calibration.observability import (
     Resolution,
     Unobservable,

@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from surfid._validate import as_joints, as_wrench
 from surfid._records import frozen, json_finite, json_float, json_floats
+from surfid._validate import as_joints, as_wrench
 from surfid.calibration.mount import MOUNT_PARAMETERS, MountFit, fit_mount
 from surfid.calibration.observability import (
     Resolution,
@@ -55,9 +55,9 @@ from surfid.calibration.observability import (
 from surfid.calibration.selection import SampleSelection, select_quasi_static
 from surfid.calibration.thesis import ThesisPayloadEstimate, thesis_payload
 from surfid.errors import CalibrationError
+from surfid.io.records import ProbeLog
 from surfid.robot.jacobian import skew
 from surfid.robot.model import Payload, RobotModel
-from surfid.io.records import ProbeLog
 from surfid.units import MM
 from surfid.wrench.gravity import WRENCH_LABELS, gravity_in_sensor
 

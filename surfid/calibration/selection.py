@@ -14,14 +14,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from surfid._validate import as_joints, as_wrench
 from surfid._records import frozen
-from surfid.wrench.filtering import dilate_mask, stretches
+from surfid._validate import as_joints, as_wrench
 from surfid.robot.model import Payload, RobotModel
 from surfid.units import DEG
 from surfid.wrench.bias import usable_samples as _usable_samples
+from surfid.wrench.filtering import dilate_mask, stretches
 from surfid.wrench.gravity import compensate_gravity
-
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from surfid._validate import as_joints, as_wrench
 from surfid._records import frozen, json_float, json_floats
+from surfid._validate import as_joints, as_wrench
 from surfid.robot.model import RobotModel
 from surfid.wrench.gravity import gravity_in_sensor
 

@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from surfid.cell.frames import CELL_SCHEMA_VERSION, ObjectFrame
 from surfid.errors import SurfidError
 from surfid.units import MM
-from surfid.cell.frames import CELL_SCHEMA_VERSION, ObjectFrame
 
 
 def _identifier(name: str, used: set[str], max_len: int = 32) -> str:

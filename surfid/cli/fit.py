@@ -167,10 +167,9 @@ def fit(ctx: click.Context, input_path: str, outdir: str, robot_name: str,
 
     Example: surfid fit sample_logs/thesis_cylinder.txt -o out/cylinder --nominal cylinder.toml
     """
+    from surfid._files import check_output_path, guard_outputs, input_paths
     from surfid.errors import NoSurfaceError
     from surfid.pipeline import FitOptions, run_fit
-
-    from surfid._files import check_output_path, guard_outputs, input_paths
 
     # before anything is read (run_fit checks again, for its Python callers)
     check_output_path(outdir, folder=True)
@@ -211,8 +210,8 @@ def _robot(ctx: click.Context, name: str, input_path: str, strict: bool = False)
             from surfid.io import detect_format
 
             if detect_format(input_path) == "session":
-                from surfid.robot import robot_from_toml
                 from surfid.io.session_file import read_session
+                from surfid.robot import robot_from_toml
 
                 _, meta = read_session(input_path, strict=strict)
                 if meta.robot_toml:

@@ -265,10 +265,9 @@ def info(path: Path, robot_name: str, fmt: str | None, strict: bool, as_json: bo
     name = fmt or detect_format(path)
     session: dict[str, Any] | None = None
     if name == "session":
-        from surfid.io.session_file import read_session
-
         from surfid.io.base import ReadOptions
         from surfid.io.runs import check_time, revalidate
+        from surfid.io.session_file import read_session
 
         log, meta = read_session(path, strict=strict)
         log = check_time(log, ReadOptions(), str(path))  # as every reader checks

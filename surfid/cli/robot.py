@@ -122,8 +122,8 @@ def ik(robot_name, position, rotation, quaternion, frame, compression, config_te
     """
     import numpy as np
 
-    from surfid.transforms import matrix_from_quaternion
     from surfid.robot import Config, inverse_kinematics, load_robot, solve_ik
+    from surfid.transforms import matrix_from_quaternion
 
     model = load_robot(robot_name)
     p = np.array(parse_floats(position, 3, "--position")) * (1.0 if si else 1e-3)

@@ -38,8 +38,8 @@ def _is_report(path: Path) -> bool:
 
 def _frames_of(path: Path, robot, kinds, nominal, seed, notes: list[str]):
     """Object frames (and the report) of one input: a report.json, a log or a session."""
-    from surfid.errors import SurfidError
     from surfid.cell.frames import frames_from_report
+    from surfid.errors import SurfidError
 
     if _is_report(path):
         try:
@@ -102,10 +102,10 @@ def workcell(inputs: tuple[str, ...], output: str, robot_name: str, kinds: str,
 
     Example: surfid calibrate workcell run1.txt run2.txt -o cell.toml --nominal scene.toml --rapid cell.mod --ros2 cell_tf.yaml
     """
+    from surfid.cell.files import cell_toml, rapid_module, ros2_launch_py, ros2_static_yaml
     from surfid.cli.fit import KIND_NAMES
     from surfid.errors import SurfidError
     from surfid.robot import load_robot
-    from surfid.cell.files import cell_toml, rapid_module, ros2_launch_py, ros2_static_yaml
 
     kind_list = tuple(dict.fromkeys(k.strip().lower() for k in kinds.split(",") if k.strip()))
     if not kind_list or any(k not in KIND_NAMES for k in kind_list):

@@ -29,8 +29,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_wrench
-from surfid.robot.model import Payload, RobotModel
 from surfid.io.records import ProbeLog
+from surfid.robot.model import Payload, RobotModel
 
 DEFAULT_ENTER_FORCE = 2.0
 """Normal force [N] at which contact starts.

@@ -59,7 +59,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .primitives import Primitive
 from .local import (
     PARAM_NAMES,
     NormalEquations,
@@ -69,6 +68,7 @@ from .local import (
     plane_moments,
     residuals,
 )
+from .primitives import Primitive
 
 __all__ = [
     "ALPHA",

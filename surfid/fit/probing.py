@@ -23,13 +23,14 @@ the surfaces :func:`surfid.fit.extract_surfaces` found:
 
 from __future__ import annotations
 
+import itertools
 import math
 from typing import Protocol
 
 import numpy as np
 
-from surfid.wrench.bias import BIAS_DRIFT_RATE
 from surfid.errors import FitError
+from surfid.wrench.bias import BIAS_DRIFT_RATE
 
 
 class Thresholds(Protocol):
@@ -91,7 +92,7 @@ def offset_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force
     edges = np.unique(np.concatenate([[0.0], np.quantile(age, np.linspace(0, 1, BIAS_BLOCKS + 1))]))
     # (selection of samples, variance) of each perturbation
     parts = [(np.ones(x.shape[0], bool), sig_knot)]
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+    for lo, hi in itertools.pairwise(edges):
         if hi > lo:
             parts.append((age > lo, np.full(3, q * (hi - lo)) ** 0.5))
     delta = 0.05  # [N]

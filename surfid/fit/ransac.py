@@ -32,8 +32,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
-from .primitives import KINDS, Cylinder, Plane, Primitive, Sphere
 from .local import residuals
+from .primitives import KINDS, Cylinder, Plane, Primitive, Sphere
 from .refine import _lm
 from .result import _classify, check_inputs, check_thresholds
 

@@ -26,7 +26,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
-from .primitives import Primitive
 from .consistency import check_equations, order_tau, reconcile_normals
 from .local import (
     PARAM_NAMES,
@@ -41,6 +40,7 @@ from .local import (
     plane_moments,
     residuals,
 )
+from .primitives import Primitive
 from .result import (
     SurfaceFit,
     _bic_from_residuals,

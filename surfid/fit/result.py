@@ -19,7 +19,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_finite, as_points
-from .primitives import Cylinder, Plane, Primitive
 from ..units import DEG, MM
 from .local import (
     PARAM_NAMES,
@@ -28,11 +27,12 @@ from .local import (
     grouped_stderr,
     residuals,
 )
+from .primitives import Cylinder, Plane, Primitive
 
 __all__ = [
     "ENTANGLEMENT_LIMIT",
-    "Flatness",
     "NORMALS_ONLY_LIMIT",
+    "Flatness",
     "SurfaceFit",
     "check_inputs",
     "check_thresholds",

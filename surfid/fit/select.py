@@ -28,9 +28,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
+from .local import residuals
 from .primitives import KINDS, Cylinder, Plane, Sphere
 from .ransac import ransac_arrays
-from .local import residuals
 from .refine import refine_arrays
 from .result import (
     SurfaceFit,

@@ -23,8 +23,8 @@ from surfid.errors import SurfidError, UnknownFormatError, name_input
 
 if TYPE_CHECKING:
     from surfid.io.base import ReadOptions
-    from surfid.robot.model import RobotModel
     from surfid.io.records import ProbeLog
+    from surfid.robot.model import RobotModel
 
 READERS: dict[str, str] = {
     "session": "surfid.io.session_file",

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Protocol, runtime_checkable
 
-from surfid.robot.model import RobotModel
 from surfid.io.records import ProbeLog
+from surfid.robot.model import RobotModel
 
 TimeRepair = Literal["error", "split", "repair"]
 

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
+from surfid.io.records import Note, ProbeLog
 from surfid.io.runs import Locator, build_logs, nominal_period
 from surfid.io.text import (
     BadLine,
@@ -52,7 +53,6 @@ from surfid.io.text import (
 )
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
-from surfid.io.records import Note, ProbeLog
 
 NAME = "exc"
 EXTENSIONS = (".txt", ".log", ".dat")

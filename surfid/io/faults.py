@@ -39,8 +39,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from surfid.errors import SensorFaultError
-from surfid.robot.model import RobotModel
 from surfid.io.records import Note, ProbeLog
+from surfid.robot.model import RobotModel
 
 __all__ = ["Fault", "FaultLimits", "check_faults", "detect_faults", "fault_notes"]
 

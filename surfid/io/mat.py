@@ -23,11 +23,11 @@ from numpy.typing import NDArray
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
 from surfid.io.exc import apply_map
+from surfid.io.records import Note, ProbeLog
 from surfid.io.runs import Locator, build_logs, nominal_period
 from surfid.io.text import atomic_write, sha256_file, shorten, snippet
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
-from surfid.io.records import Note, ProbeLog
 
 NAME = "mat"
 EXTENSIONS = (".mat",)

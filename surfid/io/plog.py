@@ -37,6 +37,7 @@ from surfid._validate import as_wrench
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
 from surfid.io.exc import WRENCH_COLUMNS, apply_map
+from surfid.io.records import Note, ProbeLog
 from surfid.io.runs import (
     GAP_FACTOR,
     Locator,
@@ -64,7 +65,6 @@ from surfid.io.text import (
 )
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
-from surfid.io.records import Note, ProbeLog
 
 NAME = "plog"
 EXTENSIONS = (".plog",)

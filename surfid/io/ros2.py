@@ -31,10 +31,10 @@ from numpy.typing import NDArray
 
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
+from surfid.io.records import Note, ProbeLog
 from surfid.io.text import shorten, snippet
 from surfid.robot import forward_kinematics, tcp2sensor, transform_wrench
 from surfid.robot.model import RobotModel
-from surfid.io.records import Note, ProbeLog
 
 NAME = "mcap"
 EXTENSIONS = (".mcap",)

@@ -24,8 +24,8 @@ from numpy.typing import NDArray
 
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
-from surfid.io.text import list_lines
 from surfid.io.records import Note, ProbeLog
+from surfid.io.text import list_lines
 
 if TYPE_CHECKING:
     from surfid.robot.model import RobotModel

@@ -37,19 +37,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from surfid import __version__
+from surfid.errors import LogFormatError
 from surfid.io.mcap_records import (
+    _REC_HEAD,
     JOINT_STATE,
     MAGIC,
     TF_MESSAGE,
     WRENCH_STAMPED,
-    _REC_HEAD,
     ChunkReader,
+    Salvage,
     Topic,
     _joint_state_layout,
+    _Mismatch,
     _tf_layout,
     _wrench_layout,
-    Salvage,
-    _Mismatch,
     header_library,
     is_complete,
     pose7,
@@ -57,11 +58,10 @@ from surfid.io.mcap_records import (
     salvage_mcap,
 )
 from surfid.io.mcap_records import write_mcap as _write_mcap
-from surfid.errors import LogFormatError
+from surfid.io.records import Note, ProbeLog
 from surfid.io.text import snippet
 from surfid.robot.kinematics import forward_kinematics, tcp2sensor
 from surfid.robot.model import RobotModel
-from surfid.io.records import Note, ProbeLog
 
 if TYPE_CHECKING:
     from surfid.io.base import ReadOptions

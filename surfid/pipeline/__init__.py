@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 
 from surfid.errors import FitError, PipelineError, SurfidError, name_input
-from surfid.fit.probing import autocorrelation_time
 from surfid.fit.primitives import KINDS
+from surfid.fit.probing import autocorrelation_time
 from surfid.io.records import Note, ProbeLog
 
 __all__ = [
@@ -307,13 +307,9 @@ def analyse_logs(
         not move while its reference does (:func:`surfid.io.faults.check_faults`).
     """
     from surfid.calibration import remove_bias_drift
-    from surfid.wrench.bias import offset_terms
     from surfid.contact import SegmentParams, contact_geometry, segment_contacts
-    from surfid.wrench.free_air import free_air_samples
     from surfid.errors import CalibrationError
-    from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
     from surfid.fit import extract_surfaces
-    from surfid.io.faults import check_faults
     from surfid.fit.consistency import correlated_order
     from surfid.fit.probing import (
         LINE_WIDTH,
@@ -324,7 +320,11 @@ def analyse_logs(
         reselect_models,
     )
     from surfid.fit.select import with_flatness
+    from surfid.io.faults import check_faults
     from surfid.report import FitData
+    from surfid.wrench.bias import offset_terms
+    from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
+    from surfid.wrench.free_air import free_air_samples
     from surfid.wrench.gravity import compensate_gravity
 
     opts = (options or FitOptions()).with_floor_from(robot)
@@ -780,7 +780,7 @@ def identify(
     nominal: str | os.PathLike[str] | None = None,
     seed: int = 0,
     progress: Progress | None = None,
-    format: str | None = None,  # noqa: A002 - mirrors --format
+    format: str | None = None,
     options: FitOptions | None = None,
     read_options=None,
     logs: Sequence[ProbeLog] | None = None,
@@ -806,8 +806,8 @@ def identify(
 
     nominals = None
     if nominal is not None:
-        from surfid.io import check_input
         from surfid.cell.frames import load_nominal
+        from surfid.io import check_input
 
         check_input(nominal)  # a named pipe would block
         nominals = load_nominal(nominal, robot=robot)
@@ -909,7 +909,7 @@ def run_fit(
     nominal: str | os.PathLike[str] | None = None,
     seed: int = 0,
     progress: Progress | None = None,
-    format: str | None = None,  # noqa: A002 - mirrors --format
+    format: str | None = None,
     overwrite: bool = False,
     options: FitOptions | None = None,
     read_options=None,
@@ -960,9 +960,8 @@ def run_fit(
         ``LogFormatError``), a bad nominal file, an existing output folder, or
         no contact at all (``FitError``). Nothing is left in ``outdir`` then.
     """
-    from surfid.report.schema import json_safe
-
     from surfid._files import input_paths, make_parents, remove_created
+    from surfid.report.schema import json_safe
 
     opts = (options or FitOptions()).with_floor_from(robot)
     given_outdir = Path(outdir)

@@ -42,9 +42,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from surfid.fit.primitives import Cylinder, Sphere
-from surfid.transforms import quaternion_from_matrix
 from surfid.report import FitData
 from surfid.report.mesh import colour
+from surfid.transforms import quaternion_from_matrix
 
 __all__ = [
     "ARROW_M_PER_N",

@@ -429,8 +429,8 @@ def surface_stderr(
         Keys as in the ``stderr`` object of ``docs/report.md`` (inf where
         undetermined).
     """
-    from surfid.fit.local import local_parameters, model_from_local
     from surfid.cell.frames import local_jacobian, propagate
+    from surfid.fit.local import local_parameters, model_from_local
 
     c = np.asarray(centroid, dtype=np.float64).reshape(3)
     cov = np.asarray(covariance, dtype=np.float64)
@@ -528,8 +528,8 @@ def surface_entry(
     dict
         JSON-ready (non-finite values as None).
     """
-    from surfid.fit.local import residuals
     from surfid.cell.frames import object_frame
+    from surfid.fit.local import residuals
 
     x = np.asarray(points, dtype=np.float64)
     inl = np.asarray(fit.inliers, dtype=bool)

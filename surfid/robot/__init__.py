@@ -45,7 +45,7 @@ __all__ = [
     "tcp2sensor",
 ]
 
-from surfid.robot.jacobian import (  # noqa: E402
+from surfid.robot.jacobian import (
     force_jacobian,
     geometric_jacobian,
     skew,

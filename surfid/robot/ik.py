@@ -325,7 +325,7 @@ def solve_ik(
         raise ValueError(f"target2base: expected shape (4, 4), got {target.shape}")
     seed_arr = np.zeros(6) if seed is None else as_joints(seed, "seed")
     res = inverse_kinematics(robot, target, frame, compression, seed=seed_arr)
-    where = "position (%.1f, %.1f, %.1f) mm" % tuple(target[:3, 3] * 1000)
+    where = "position ({:.1f}, {:.1f}, {:.1f}) mm".format(*tuple(target[:3, 3] * 1000))
     if config is not None:
         q, ok, lim = res.select(config=config)
         if not ok:

@@ -14,7 +14,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 
-
 def _frozen_array(x, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
     arr = np.array(x, dtype=np.float64)
     if arr.shape != shape:

@@ -11,19 +11,6 @@ truth; the log writers of :mod:`surfid.io` turn it into lab files. See
 """
 
 from surfid.sim.controller import ControllerParams, ForceController, LimitEvent, ScalarArm
-from surfid.sim.trajectory import (
-    THESIS_START,
-    Trajectory,
-    TrajectoryFileError,
-    cartesian_trajectory,
-    circle_trajectory,
-    default_trajectory,
-    hold_trajectory,
-    joint_trajectory,
-    load_waypoints,
-    raster_trajectory,
-    spiral_trajectory,
-)
 from surfid.sim.payload_sweep import payload_sweep_trajectory, simulate_payload_sweep
 from surfid.sim.physics import Contact, ContactModel, PhysicsParams
 from surfid.sim.scene import (
@@ -44,6 +31,19 @@ from surfid.sim.simulate import (
     SimResult,
     SimTruth,
     simulate_probing,
+)
+from surfid.sim.trajectory import (
+    THESIS_START,
+    Trajectory,
+    TrajectoryFileError,
+    cartesian_trajectory,
+    circle_trajectory,
+    default_trajectory,
+    hold_trajectory,
+    joint_trajectory,
+    load_waypoints,
+    raster_trajectory,
+    spiral_trajectory,
 )
 
 __all__ = [

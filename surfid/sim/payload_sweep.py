@@ -14,10 +14,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from surfid.robot.model import Payload, RobotModel
-from surfid.sim.trajectory import Trajectory, joint_trajectory
 from surfid.sim.scene import Scene
 from surfid.sim.sensor import SensorNoise
 from surfid.sim.simulate import SimResult, simulate_probing
+from surfid.sim.trajectory import Trajectory, joint_trajectory
 from surfid.units import DEG
 
 

@@ -75,8 +75,30 @@ class PhysicsParams:
 class _Kernel:
     """Closest point of one bounded surface to a point, in plain floats."""
 
-    __slots__ = ("index", "k", "mu", "plane", "n", "off", "rect", "c", "u", "v", "hu", "hv",
-                 "cyl", "d", "ref", "radius", "axial", "hl", "cap", "ax", "cmax", "smax")
+    __slots__ = (
+        "ax",
+        "axial",
+        "c",
+        "cap",
+        "cmax",
+        "cyl",
+        "d",
+        "hl",
+        "hu",
+        "hv",
+        "index",
+        "k",
+        "mu",
+        "n",
+        "off",
+        "plane",
+        "radius",
+        "rect",
+        "ref",
+        "smax",
+        "u",
+        "v",
+    )
 
     def __init__(self, index: int, s: SceneSurface) -> None:
         self.index = index
@@ -372,7 +394,7 @@ class ContactModel:
                 lo = c
             c_new = c - g / dg if dg > 0.0 else 0.5 * (lo + hi)
             if c_new <= 0.0 and lo == 0.0:
-                g0, dg0, con0 = self._evaluate(cands, 0.0, p0, z, v)
+                g0, _dg0, con0 = self._evaluate(cands, 0.0, p0, z, v)
                 if g0 >= 0.0:
                     return 0.0, con0
                 c_new = 0.5 * (lo + hi)

@@ -29,13 +29,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from surfid.robot.model import Payload, RobotModel
 from surfid.io.records import Note, ProbeLog
+from surfid.robot.model import Payload, RobotModel
 from surfid.sim.controller import ControllerParams, ForceController, LimitEvent, ScalarArm
-from surfid.sim.trajectory import Trajectory
 from surfid.sim.physics import ContactModel, PhysicsParams, resultant
 from surfid.sim.scene import Scene
 from surfid.sim.sensor import NoiseStream, SensorModel, SensorNoise
+from surfid.sim.trajectory import Trajectory
 
 STARTED = "2000-10-03T10:15:00"
 """Start time written into simulated logs (fixed: logs must be reproducible)."""

@@ -20,6 +20,7 @@ payload first (:mod:`surfid.calibration.payload`). See ``docs/wrench.md``.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
 from typing import Literal
@@ -27,12 +28,12 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from surfid._validate import as_joints, as_wrench
 from surfid._records import frozen
+from surfid._validate import as_joints, as_wrench
 from surfid.errors import CalibrationError
-from surfid.wrench.filtering import dilate_mask, lowpass, stretches
-from surfid.robot.model import Payload, RobotModel
 from surfid.io.records import Note, ProbeLog
+from surfid.robot.model import Payload, RobotModel
+from surfid.wrench.filtering import dilate_mask, lowpass, stretches
 from surfid.wrench.gravity import WRENCH_LABELS, compensate_gravity
 
 KNOT_TRIM = 0.1
@@ -356,7 +357,7 @@ def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
         spans.append((float(t[a]), float(t[b - 1])))
         k = max(1, int(math.floor(dur / chunk))) if chunk > 0 else 1
         edges = np.linspace(a, b, k + 1).round().astype(int)
-        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+        for lo, hi in itertools.pairwise(edges):
             if hi > lo:
                 with np.errstate(over="ignore", invalid="ignore"):
                     value = trim_mean(comp[lo:hi], KNOT_TRIM, axis=0)

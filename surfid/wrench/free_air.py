@@ -15,7 +15,6 @@ import numpy as np
 
 from surfid.io.records import ProbeLog
 
-
 BIAS_MARGIN = 0.3
 """Time [s] around each preliminary contact excluded from the free-air samples
 of the bias-drift estimate (approach and release)."""

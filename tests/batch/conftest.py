@@ -74,8 +74,8 @@ def make_archive(root: Path) -> Path:
     (root / BAD[1]).write_bytes(mat[: len(mat) // 3])
     # selected by the pipeline (*.dat) but a surfid session file, not a lab log
     from surfid.io import read_log
-    from surfid.robot import load_robot
     from surfid.io.session_file import write_session
+    from surfid.robot import load_robot
 
     robot = load_robot("irb2000")
     [log] = read_log(root / SESSIONS[0][0], robot)

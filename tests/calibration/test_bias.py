@@ -10,8 +10,8 @@ from numpy.testing import assert_allclose
 
 from surfid.calibration import estimate_bias_drift, free_air_mask, remove_bias_drift
 from surfid.errors import CalibrationError
-from surfid.robot import load_robot
 from surfid.io.records import ProbeLog
+from surfid.robot import load_robot
 from surfid.wrench.gravity import compensate_gravity
 from tests.robot.reference import irb2000_sensor
 
@@ -131,7 +131,7 @@ def test_invalid_samples_are_left_alone(rng):
 
 
 def test_errors(rng):
-    log, in_contact = probing_log(rng, duration=20.0)
+    log, _in_contact = probing_log(rng, duration=20.0)
     with pytest.raises(CalibrationError, match="no free-air stretch of at least 0.5 s"):
         estimate_bias_drift(ROBOT, log.t, log.q, log.wrench, free_air=np.zeros(log.n, bool))
     with pytest.raises(ValueError, match="method: expected 'pchip' or 'linear'"):

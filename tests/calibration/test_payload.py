@@ -27,8 +27,8 @@ from surfid.calibration import (
     thesis_payload,
 )
 from surfid.errors import CalibrationError
-from surfid.robot import load_robot, robot_from_toml
 from surfid.io.records import ProbeLog
+from surfid.robot import load_robot, robot_from_toml
 from surfid.wrench.gravity import compensate_gravity
 from tests.robot.reference import irb2000_sensor
 

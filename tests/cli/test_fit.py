@@ -42,7 +42,7 @@ def test_json_output_validates_against_the_docs_schema(json_run, repo_dir):
 
 
 def test_outputs_written(json_run):
-    res, out = json_run
+    _res, out = json_run
     names = {p.name for p in out.iterdir()}
     assert {"report.json", "report.html", "surfaces.glb", "surfaces.ply", "surfaces.stl",
             "contacts.ply", "scene.mcap", "cell.toml", "cell.mod", "cell_tf.yaml"} <= names

@@ -92,7 +92,7 @@ def call_with_deadline(fn, seconds: float, unblock=None):
     def run():
         try:
             fn()
-        except Exception as err:  # noqa: BLE001 - returned to the test
+        except Exception as err:
             box["err"] = err
 
     th = threading.Thread(target=run, daemon=True)

@@ -155,7 +155,7 @@ def test_friction_removed_on_a_plane_with_the_thesis_controller(robot):
     # the controller zeroes the lateral forces, so the tool axis follows the total force,
     # tilted by atan(mu) from the normal; the friction-corrected force direction is not
     mu = 0.2
-    t, q, w, normal, offset, centers, comp = plane_slide(robot, mu=mu, tool="force")
+    t, q, w, normal, offset, centers, _comp = plane_slide(robot, mu=mu, tool="force")
     geo = contact_geometry(robot, t, q, w, estimator="force")
     tilt = math.degrees(math.atan(mu))
     assert_allclose(angle(geo.normals_force, normal), 0.0, atol=1e-5)
@@ -249,7 +249,7 @@ def test_breathing_is_no_sliding(robot):
 
 
 def test_auto_falls_back_to_the_tool_axis(robot):
-    t, q, w, normal, _, _, _ = plane_slide(robot, mu=0.2, tool="force")
+    t, q, w, _normal, _, _, _ = plane_slide(robot, mu=0.2, tool="force")
     # a stationary contact: no sliding direction, so the force estimate is not trusted
     still_q = np.tile(q[0], (len(t), 1))
     still = contact_geometry(robot, t, still_q, w)
@@ -317,7 +317,7 @@ def test_cylinder_contact_points_and_spring(robot):
 
 
 def test_nan_rows_and_mask(robot):
-    t, q, w, normal, _, _, _ = plane_slide(robot, mu=0.2, n=200)
+    t, q, w, _normal, _, _, _ = plane_slide(robot, mu=0.2, n=200)
     q = q.copy()
     q[50] = np.nan
     mask = np.ones(200, bool)

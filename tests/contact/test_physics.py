@@ -25,9 +25,8 @@ import math
 import numpy as np
 import pytest
 
-from surfid.contact import contact_geometry, filtered_contact_wrench, segment_contacts
-
 from surfid import fit
+from surfid.contact import contact_geometry, filtered_contact_wrench, segment_contacts
 from surfid.sim import scene as sim_scene
 from surfid.sim import sensor as sim_sensor
 from surfid.sim import simulate as sim_simulate

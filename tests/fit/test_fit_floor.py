@@ -382,7 +382,7 @@ def test_a_plane_far_beyond_the_floor_it_claims_is_refused(synth):
     cands = [blind]
     try:
         cands.append(fit_plane(pts, nrm, rng=0, **wide))
-    except Exception:  # noqa: BLE001 - no plane at all is fine: the cylinder must stay
+    except Exception:
         pass
     best, _ = select_model(cands, pts, nrm, kinds=["plane", "cylinder"], **KW)
     assert best.kind == "cylinder"

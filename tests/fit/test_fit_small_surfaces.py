@@ -47,7 +47,7 @@ def test_a_plane_of_15_percent_is_found_with_min_inliers_1000(synth, seed):
 
 
 def test_too_small_a_plane_is_rejected_on_its_full_count(synth):
-    pts, nrm, n_plane = _small_plane_in_clutter(synth, 3)
+    pts, nrm, _n_plane = _small_plane_in_clutter(synth, 3)
     with pytest.raises(FitError, match=r"plane RANSAC: best model has .*need at least 3500"):
         fit_plane(pts, nrm, distance_threshold=synth.DIST_T, angle_threshold=synth.ANGLE_T,
                   rng=0, min_inliers=3500)

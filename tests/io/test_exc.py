@@ -12,8 +12,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from surfid.errors import LogFormatError
 from surfid.io import exc, text
 from surfid.io.base import ReadOptions
-from surfid.robot import joints_from_motors
 from surfid.io.records import ProbeLog
+from surfid.robot import joints_from_motors
 
 # lab-logs.md, section 1: the example row (its "..." filled with zeros): the
 # thesis start pose q = (0, 0, 0, 90 deg, 90 deg, 0) with the default gear ratios.

@@ -11,8 +11,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from surfid.errors import LogFormatError
 from surfid.io import plog
 from surfid.io.base import ReadOptions
-from surfid.robot import joints_from_motors
 from surfid.io.records import ProbeLog
+from surfid.robot import joints_from_motors
 
 HEADER = (
     "#PALSJO 1\n#robot irb2000\n#start 2000-10-03T10:15:00\n"

@@ -14,9 +14,9 @@ from numpy.testing import assert_allclose, assert_array_equal
 from surfid.errors import LogFormatError
 from surfid.io import detect_format, read_log
 from surfid.io.base import ReadOptions
+from surfid.io.records import ProbeLog
 from surfid.io.ros2 import read, sniff
 from surfid.robot import forward_kinematics
-from surfid.io.records import ProbeLog
 
 # strategies
 garbage = st.binary(max_size=2048)

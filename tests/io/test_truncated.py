@@ -176,7 +176,7 @@ def test_every_cut_reads_or_raises_a_surfid_error(session, tmp_path):
 
 
 def test_cli_info_ingest_fit_and_strict(session, tmp_path, runner, mcapcheck):
-    path, full = session
+    path, _full = session
     data = path.read_bytes()
     cut = cut_file(path, tmp_path / "cut.mcap", int(0.5 * len(data)))
     res = runner.invoke(main, ["info", str(cut)])
@@ -204,8 +204,7 @@ def test_cli_info_ingest_fit_and_strict(session, tmp_path, runner, mcapcheck):
 
 
 def test_the_fit_report_carries_the_warning(session, tmp_path, robot):
-    from surfid.pipeline import identify
-    from surfid.pipeline import FitOptions
+    from surfid.pipeline import FitOptions, identify
 
     path, _ = session
     cut = cut_file(path, tmp_path / "cut.mcap", int(0.9 * len(path.read_bytes())))

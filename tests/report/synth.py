@@ -54,9 +54,9 @@ def synthetic_log(robot, kind: str = "plane", *, duration: float = 12.0, rate: f
     log : ProbeLog
     truth : Plane, Cylinder or Sphere
     """
+    from surfid.io.records import ProbeLog
     from surfid.robot import forward_kinematics, inverse_kinematics
     from surfid.robot.kinematics import tcp2sensor
-    from surfid.io.records import ProbeLog
     from surfid.wrench.gravity import gravity_wrench, reset_wrench
 
     rng = np.random.default_rng(seed)
@@ -93,7 +93,7 @@ def synthetic_log(robot, kind: str = "plane", *, duration: float = 12.0, rate: f
                       (np.arange(n - n_free, n), m - 1, lift[::-1])):
         f = np.tile(flange[j], (n_free, 1, 1))
         f[:, :3, 3] += d[:, None] * normals[j]
-        qq, ok2, _ = inverse_kinematics(robot, f).select(seed=q_contact[j], require_limits=False)
+        qq, _ok2, _ = inverse_kinematics(robot, f).select(seed=q_contact[j], require_limits=False)
         q[idx] = qq
     contact_s = np.zeros((n, 6))
     contact_s[n_free:n - n_free, 2] = -force

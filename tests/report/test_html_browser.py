@@ -62,7 +62,7 @@ def browser():
 def test_report_page_draws_and_reacts(fitted, browser, repo_dir):
     from selenium.webdriver.common.action_chains import ActionChains
 
-    result, report, _ = fitted
+    result, _report, _ = fitted
     page = result.outdir / "report.html"
     browser.get(page.resolve().as_uri())
     browser.execute_script("window.scrollTo(0, 0)")

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+
 def _messages(path):
     from rosbags.highlevel import AnyReader
 
@@ -92,7 +93,7 @@ def test_sphere_has_a_sphere_marker(fitted_sphere):
 
 def test_schemas_match_ros2_humble_definitions():
     """Our hand-written ros2msg texts have the fields of ROS 2 Humble's messages."""
-    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     from surfid.report.scene_mcap import SCHEMAS
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import json
 
+import jsonschema
 import numpy as np
 import pytest
 
@@ -17,8 +18,6 @@ from surfid.report.schema import (
     surface_stderr,
     validate_report,
 )
-
-import jsonschema  # noqa: E402  (the test extra)
 
 
 def test_docs_schema_file_is_the_schema(repo_dir):

@@ -9,8 +9,15 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from surfid.errors import JointLimitError, UnreachablePoseError
-from surfid.robot import CONFIGS, Config, forward_kinematics, inverse_kinematics, load_robot
-from surfid.robot import frame2flange, solve_ik
+from surfid.robot import (
+    CONFIGS,
+    Config,
+    forward_kinematics,
+    frame2flange,
+    inverse_kinematics,
+    load_robot,
+    solve_ik,
+)
 
 from .reference import irb2000_flange
 

@@ -71,7 +71,7 @@ def test_inclined_plane_frictionless_force_along_normal(robot):
 
 def test_friction_opposes_sliding(robot):
     mu = 0.3
-    c, contacts = _model(robot, _wall(friction=mu)).solve((0, 0, 0), (0, 0, 1), (0.02, 0.01, 0),
+    _c, contacts = _model(robot, _wall(friction=mu)).solve((0, 0, 0), (0, 0, 1), (0.02, 0.01, 0),
                                                           0.0)
     (con,) = contacts
     f = np.asarray(con.friction)
@@ -93,7 +93,7 @@ def test_friction_on_inclined_pen_loads_the_spring(robot):
                             friction=mu)
         c, (con,) = _model(robot, wall).solve((0, 0, 0), (0, 0, 1), tuple(0.02 * tangent), 0.0)
         res[mu] = (c, con)
-    c0, con0 = res[0.0]
+    c0, _con0 = res[0.0]
     c1, con1 = res[0.3]
     assert c1 > c0
     k = robot.tool.spring_constant
@@ -123,7 +123,7 @@ def test_convex_edge_rolls_and_counts_once(robot):
     model = _model(robot, *faces)
     forces = []
     for x in np.linspace(-0.002, 0.002, 81):
-        c, contacts = model.solve((x, 0, 0), (0, 0, 1), (0, 0, 0), 0.0)
+        _c, contacts = model.solve((x, 0, 0), (0, 0, 1), (0, 0, 0), 0.0)
         assert len(contacts) == 1
         forces.append(resultant(contacts, (x, 0, 0))[0])
     f = np.asarray(forces)

@@ -66,7 +66,7 @@ def test_sphere_and_multi(robot, start_tcp):
     edge = start_tcp[:3, 3] + np.array([0.0, 0.1, 0.0])
     for s in multi.surfaces[:2]:
         np.testing.assert_allclose(s.primitive.signed_distance([edge]), 0.0, atol=1e-12)
-        p, _, d = s.closest([edge])
+        p, _, _d = s.closest([edge])
         np.testing.assert_allclose(p[0], edge, atol=1e-12)
     # every bundled scene leaves the start TCP in free air
     for name in bundled_scenes():
@@ -93,7 +93,7 @@ def test_closest_bounds():
     wall = SceneSurface(name="w", primitive=Plane(normal=[0, 0, 1], offset=0.0),
                         bounds=RectBounds(center=(0, 0, 0), u_axis=(1, 0, 0),
                                           half_size=(0.1, 0.1)))
-    p, n, d = wall.closest([[0.05, 0, 0.01], [0.2, 0, 0.01], [0.2, 0, -0.01]])
+    p, _n, d = wall.closest([[0.05, 0, 0.01], [0.2, 0, 0.01], [0.2, 0, -0.01]])
     np.testing.assert_allclose(d[:2], [0.01, np.hypot(0.1, 0.01)])
     np.testing.assert_allclose(p[1], [0.1, 0, 0])  # the rim
     assert np.isinf(d[2])  # beyond the edge, under the board: not this surface

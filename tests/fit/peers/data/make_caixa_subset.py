@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from peer_tools import write_pcd_binary  # noqa: E402
+from peer_tools import write_pcd_binary
 
 KEEP = 12000
 SEED = 20002  # any fixed value
@@ -43,7 +43,7 @@ def main(src: str, dst: str) -> None:
     y = x[pick]
     write_pcd_binary(dst, {"x": y[:, 0], "y": y[:, 1], "z": y[:, 2]},
                      "subset of pyRANSAC-3D tests/dataset/caixa.ply")
-    print(f"{x.shape[0]} points; wrote {y.shape[0]} to {dst}")  # noqa: T201
+    print(f"{x.shape[0]} points; wrote {y.shape[0]} to {dst}")
 
 
 if __name__ == "__main__":

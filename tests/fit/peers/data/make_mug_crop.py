@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from peer_tools import estimate_normals, read_pcd, write_pcd_binary  # noqa: E402
+from peer_tools import estimate_normals, read_pcd, write_pcd_binary
 
 # the tutorial's cylinder: point on axis, direction (only used to crop)
 AXIS_POINT = np.array([0.0585808, 0.279481, 0.900414])
@@ -56,7 +56,7 @@ def main(src: str, dst: str) -> None:
             "normal_x": nn[:, 0], "normal_y": nn[:, 1], "normal_z": nn[:, 2]}
     write_pcd_binary(dst, cols, "crop of PCL table_scene_mug_stereo_textured.pcd")
     near = int(np.count_nonzero(dist[keep] < KEEP_RADIUS))
-    print(f"{xyz.shape[0]} points after pass-through; wrote {x.shape[0]} "  # noqa: T201
+    print(f"{xyz.shape[0]} points after pass-through; wrote {x.shape[0]} "
           f"({near} within {KEEP_RADIUS} m of the axis) to {dst}")
 
 
