@@ -307,7 +307,7 @@ def analyse_logs(
         not move while its reference does (:func:`surfid.io.faults.check_faults`).
     """
     from surfid.calibration import remove_bias_drift
-    from surfid.calibration.bias import offset_terms
+    from surfid.calibration.bias import offset_factors
     from surfid.contact import SegmentParams, contact_geometry, segment_contacts
     from surfid.contact.free_air import free_air_samples
     from surfid.errors import CalibrationError
@@ -434,7 +434,7 @@ def analyse_logs(
         keep = geo.weights > 0
         rots.append(_sensor_rotations(robot, log.q[keep]))
         ufs.append(geo.use_force[keep])
-        bsig.append(offset_terms(log, bias_by_run.get(i), log.t[keep]))
+        bsig.append(offset_factors(log, bias_by_run.get(i), log.t[keep], run=i))
         pts.append(geo.points_base[keep])
         nrm.append(geo.normals_base[keep])
         ptime.append(log.t[keep])

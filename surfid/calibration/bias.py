@@ -115,7 +115,7 @@ def estimate_drift_rate(knot_times: ArrayLike, knots: ArrayLike, knot_sigma: Arr
     q = (excess + prior**2 * w0) / (exposure + w0)
     return float(math.sqrt(max(q, 0.0)))
 
-Interpolation = Literal["pchip", "linear"]
+Interpolation = Literal["smooth", "pchip", "linear"]
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -130,10 +130,21 @@ class BiasDrift:
         Offset [N, N·m] in S at the knots.
     stretches : tuple of (float, float)
         Free-air stretches used, ``(t_start, t_stop)`` [s].
-    method : {"pchip", "linear"}
-        Interpolation across the contacts.
+    method : {"smooth", "pchip", "linear"}
+        Interpolation across the contacts: ``"smooth"`` the force axes'
+        posterior mean under a smooth-drift prior (:func:`smooth_posterior`;
+        the moments PCHIP), else through the knots.
     n_free, n_contact : int
         Samples judged in free air / in contact (or near it).
+    knot_sigma : ndarray, shape (k, 3) or None
+        Standard error [N] of each knot's force components.
+    rate_walk, level_walk : float
+        Prior of the force drift (:func:`drift_kernel`): densities of its
+        rate's random walk [N/s^1.5] and of a rough random walk [N/sqrt(s)],
+        already widened by ``process_scale``.
+    process_scale : ndarray, shape (3,)
+        Factor (>= 1) by which each force axis' knots asked the prior's
+        variance to be widened (:func:`_process_scale`).
     """
 
     knot_times: NDArray[np.float64]
@@ -142,13 +153,23 @@ class BiasDrift:
     method: Interpolation
     n_free: int
     n_contact: int
+    knot_sigma: NDArray[np.float64] | None = None
+    rate_walk: float = 0.0
+    level_walk: float = 0.0
+    process_scale: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
+        if self.knot_sigma is not None:
+            object.__setattr__(self, "knot_sigma", frozen(self.knot_sigma))
+        if self.process_scale is not None:
+            object.__setattr__(self, "process_scale", frozen(self.process_scale))
         object.__setattr__(self, "knot_times", frozen(self.knot_times))
         object.__setattr__(self, "knots", frozen(self.knots))
         object.__setattr__(self, "stretches", tuple(tuple(s) for s in self.stretches))
         if self.knots.shape != (self.knot_times.shape[0], 6) or self.knot_times.size == 0:
             raise ValueError(f"knots: expected shape (k>0, 6), got {self.knots.shape}")
+        if self.method == "smooth" and self.knot_sigma is None:
+            raise ValueError("method 'smooth' needs knot_sigma")
 
     @property
     def drift(self) -> NDArray[np.float64]:
@@ -171,6 +192,19 @@ class BiasDrift:
         kt, kv = self.knot_times, self.knots
         if kt.size == 1:
             return np.broadcast_to(kv[0], (*t.shape, 6)).copy()
+        if self.method == "smooth" and self.knot_sigma is not None:
+            from scipy.interpolate import PchipInterpolator
+
+            tc = np.clip(t, kt[0], kt[-1])
+            out = np.empty((*t.shape, 6))
+            if kt.size == 1:
+                out[..., 3:] = kv[0, 3:]
+            elif kt.size == 2:
+                out[..., 3:] = np.stack([np.interp(tc, kt, kv[:, c]) for c in range(3, 6)], -1)
+            else:
+                out[..., 3:] = PchipInterpolator(kt, kv[:, 3:], axis=0)(tc)
+            out[..., :3] = smooth_posterior(self, t.reshape(-1))[0].reshape(*t.shape, 3)
+            return out
         tc = np.clip(t, kt[0], kt[-1])  # constant outside the knots
         if self.method == "linear" or kt.size == 2:
             return np.stack([np.interp(tc, kt, kv[:, c]) for c in range(6)], axis=-1)
@@ -204,6 +238,108 @@ class BiasDrift:
             "n_free": self.n_free,
             "n_contact": self.n_contact,
         }
+
+
+DIFFUSE_LEVEL = 10.0
+"""Prior standard deviation [N] of the drift's level at the first knot (diffuse)."""
+
+DIFFUSE_RATE = 0.1
+"""Prior standard deviation [N/s] of the drift's rate at the first knot (diffuse)."""
+
+PROCESS_SCALE_QUANTILE = 0.95
+"""The knots widen the drift prior (:func:`_process_scale`) only when their
+chi-square about the smooth fit exceeds this quantile of its distribution."""
+
+
+def drift_kernel(s: ArrayLike, t: ArrayLike, t0: float, rate_walk: float,
+                 level_walk: float = 0.0) -> NDArray[np.float64]:
+    """Prior covariance [N²] of one force axis of the drift between times s and t.
+
+    A diffuse level and rate at ``t0`` (:data:`DIFFUSE_LEVEL`,
+    :data:`DIFFUSE_RATE`), an integrated random walk (the rate wandering with
+    density ``rate_walk`` [N/s^1.5]: ``q min² (3 max - min) / 6``) and a
+    rough random walk (``level_walk`` [N/sqrt(s)]: ``q min``); times before
+    ``t0`` count as ``t0``. Its posterior mean through the knots is a cubic
+    smoothing spline: a slow thermal drift is smooth over the seconds between
+    two free-air stretches, so all knots of a run fix the offset in every
+    contact, not only the two around it.
+    """
+    u = np.maximum(np.asarray(s, np.float64) - t0, 0.0)[:, None]
+    v = np.maximum(np.asarray(t, np.float64) - t0, 0.0)[None, :]
+    lo, hi = np.minimum(u, v), np.maximum(u, v)
+    return (DIFFUSE_LEVEL**2 + DIFFUSE_RATE**2 * u * v
+            + rate_walk**2 * lo * lo * (3.0 * hi - lo) / 6.0 + level_walk**2 * lo)
+
+
+def _gp_parts(kt, sig, rate_walk, level_walk, scale=1.0):
+    k = drift_kernel(kt, kt, float(kt[0]), rate_walk * math.sqrt(scale),
+                     level_walk * math.sqrt(scale))
+    return k + np.diag(np.maximum(sig, 1e-6) ** 2)
+
+
+def smooth_posterior(bias: BiasDrift, t: ArrayLike, *, cov: bool = False):
+    """Posterior mean [N] (m, 3) of the force drift at times t and, with
+    ``cov``, its posterior covariance per axis (3, m, m) [N²], given the
+    knots, their standard errors and the drift prior (:func:`drift_kernel`)."""
+    t = np.asarray(t, np.float64).reshape(-1)
+    kt = np.asarray(bias.knot_times, np.float64)
+    kv = np.asarray(bias.knots, np.float64)[:, :3]
+    sig = np.asarray(bias.knot_sigma, np.float64)
+    scale = np.ones(3) if bias.process_scale is None else np.asarray(bias.process_scale)
+    mean = np.empty((t.size, 3))
+    covs = np.empty((3, t.size, t.size)) if cov else None
+    t0 = float(kt[0])
+    for c in range(3):
+        rw, lw = bias.rate_walk * math.sqrt(scale[c]), bias.level_walk * math.sqrt(scale[c])
+        kk = drift_kernel(kt, kt, t0, rw, lw) + np.diag(np.maximum(sig[:, c], 1e-6) ** 2)
+        ks = drift_kernel(t, kt, t0, rw, lw)
+        # the level's diffuse prior cancels in the mean: subtract the knots' mean
+        # for round-off
+        ref = float(np.mean(kv[:, c]))
+        sol = np.linalg.solve(kk, np.column_stack([kv[:, c] - ref, ks.T]))
+        mean[:, c] = ref + ks @ sol[:, 0]
+        if cov:
+            p = drift_kernel(t, t, t0, rw, lw) - ks @ sol[:, 1:]
+            covs[c] = 0.5 * (p + p.T)
+    return mean, covs
+
+
+def _process_scale(kt, kv, sig, rate_walk, level_walk) -> np.ndarray:
+    """Per force axis, the factor (>= 1) on the drift prior's variance that the knots ask for.
+
+    The knots' chi-square about the prior, ``y (K + S)⁻¹ y`` with the level
+    and rate diffuse (k - 2 degrees of freedom), follows its distribution when
+    the prior is right; only when it exceeds the
+    :data:`PROCESS_SCALE_QUANTILE` quantile (a rougher drift than the robot
+    description states, or a disturbed knot) is the prior widened until the
+    chi-square equals its degrees of freedom.
+    """
+    from scipy.stats import chi2
+
+    k = kt.size
+    out = np.ones(3)
+    dof = k - 2
+    if dof < 1 or (rate_walk <= 0 and level_walk <= 0):
+        return out
+    limit = float(chi2.ppf(PROCESS_SCALE_QUANTILE, dof))
+    for c in range(3):
+        y = kv[:, c] - float(np.mean(kv[:, c]))
+
+        def stat(a, c=c, y=y):
+            return float(y @ np.linalg.solve(_gp_parts(kt, sig[:, c], rate_walk, level_walk, a), y))
+
+        if stat(1.0) <= limit:
+            continue
+        lo, hi = 0.0, 12.0  # log10 of the factor
+        if stat(10.0**hi) > dof:
+            out[c] = 10.0**hi
+            continue
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if stat(10.0**mid) > dof else (lo, mid)
+        out[c] = 10.0**hi
+    return out
+
 
 
 def free_air_mask(
@@ -272,7 +408,7 @@ def estimate_bias_drift(
     *,
     payload: Payload | None = None,
     free_air: ArrayLike | None = None,
-    method: Interpolation = "pchip",
+    method: Interpolation = "smooth",
     chunk: float = 2.0,
     min_duration: float = 0.5,
     contact_force: float = 2.0,
@@ -316,8 +452,8 @@ def estimate_bias_drift(
     CalibrationError
         If no free-air stretch of ``min_duration`` exists.
     """
-    if method not in ("pchip", "linear"):
-        raise ValueError(f"method: expected 'pchip' or 'linear', got {method!r}")
+    if method not in ("smooth", "pchip", "linear"):
+        raise ValueError(f"method: expected 'smooth', 'pchip' or 'linear', got {method!r}")
     t = np.asarray(t, dtype=np.float64)
     q = as_joints(q)
     w = as_wrench(wrench_s, "wrench_s")
@@ -334,6 +470,10 @@ def estimate_bias_drift(
             free = free_air_mask(robot, t, q, w, ok, payload=payload, offset=offset,
                                  contact_force=contact_force, margin=margin)
         result = _knots(t, comp, free, ok, method, chunk, min_duration)
+        if method == "smooth":
+            rw, lw = robot.sensor.drift_rate_walk, robot.sensor.drift_walk
+            sc = _process_scale(result.knot_times, result.knots, result.knot_sigma, rw, lw)
+            result = replace(result, rate_walk=rw, level_walk=lw, process_scale=sc)
         offset = result.offset(t)
     return result  # type: ignore[return-value]
 
@@ -341,7 +481,7 @@ def estimate_bias_drift(
 def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
     from scipy.stats import trim_mean
 
-    times, values, spans = [], [], []
+    times, values, spans, sigmas = [], [], [], []
     for a, b in stretches(t, free):
         dur = t[b - 1] - t[a]
         if dur < min_duration:
@@ -358,6 +498,10 @@ def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
                     continue
                 times.append(float(np.mean(t[lo:hi])))
                 values.append(value)
+                f = comp[lo:hi, :3]
+                f = f[np.isfinite(f).all(axis=1)]
+                mad = 1.4826 * np.median(np.abs(f - np.median(f, axis=0)), axis=0)
+                sigmas.append(KNOT_NOISE_FACTOR * mad / math.sqrt(max(f.shape[0], 1)))
     if not times:
         raise CalibrationError(
             f"no free-air stretch of at least {min_duration:g} s with finite readings "
@@ -368,6 +512,7 @@ def _knots(t, comp, free, ok, method, chunk, min_duration) -> BiasDrift:
     return BiasDrift(
         knot_times=np.array(times), knots=np.array(values), stretches=tuple(spans),
         method=method, n_free=n_free, n_contact=int(np.count_nonzero(ok)) - n_free,
+        knot_sigma=np.array(sigmas),
     )
 
 
@@ -422,6 +567,69 @@ def offset_terms(log: ProbeLog, entry, t: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         bridge = np.where(inside, before * after / np.maximum(before + after, 1e-12), 0.0)
     out[:, 3] = np.maximum(np.where(inside, bridge, np.minimum(before, after)), 0.0)
+    return out
+
+
+FACTOR_RANK = 8
+"""Leading directions per force axis kept of the offset's posterior covariance
+in :func:`offset_factors` (the smooth drift's posterior has few)."""
+
+FACTOR_SPACING = 0.5
+"""[s] between the nodes at which :func:`offset_factors` evaluates the
+posterior covariance (interpolated linearly between them)."""
+
+
+def offset_factors(log: ProbeLog, entry, t: np.ndarray, run: int = 0,
+                   rank: int = FACTOR_RANK) -> np.ndarray:
+    """The sensor offset's remaining error at times t, as a low-rank factor.
+
+    Returns shape (n, 2 + 3 rank): the time, the run and per force axis of S
+    (x, y, z) ``rank`` columns ``F`` such that the error of the offset
+    removed at the samples is ``F z`` with ``z ~ N(0, I)``, independent
+    between axes and runs: the leading eigen-directions of the posterior
+    covariance of the drift given the run's free-air knots
+    (:func:`smooth_posterior`) at nodes :data:`FACTOR_SPACING` apart,
+    interpolated to t. Errors of nearby samples are thus correlated as the
+    smooth drift makes them: a knot's noise reaches every contact through
+    the smoothing, not as one offset shared by the whole run. A bias drift
+    removed by PCHIP or linear interpolation is modelled as a random walk of
+    :data:`BIAS_DRIFT_RATE` through its knots (knot noise from ``noise``);
+    without an estimate, as that random walk since the start of the run.
+    :func:`surfid.fit.probing.add_offset_covariance` estimates ``z`` with the
+    surface.
+    """
+    t = np.asarray(t, float).reshape(-1)
+    out = np.zeros((t.size, 2 + 3 * rank))
+    out[:, 0] = t
+    out[:, 1] = run
+    if t.size == 0:
+        return out
+    bias, noise = entry if entry is not None else (None, None)
+    lo, hi = float(np.min(t)), float(np.max(t))
+    m = int(np.clip(math.ceil((hi - lo) / FACTOR_SPACING) + 1, 2, 400))
+    nodes = np.linspace(lo, hi, m)
+    if bias is None:
+        t_start = float(np.nanmin(log.t))
+        u = np.maximum(nodes - t_start, 0.0)
+        p = BIAS_DRIFT_RATE**2 * np.minimum(u[:, None], u[None, :])
+        covs = np.stack([p, p, p])
+    else:
+        if bias.method != "smooth" or bias.knot_sigma is None:
+            kt = np.asarray(bias.knot_times, float)
+            per_knot = max(bias.n_free / max(kt.size, 1), 1.0)
+            nz = np.zeros(3) if noise is None else np.asarray(noise, float)
+            bias = replace(bias, method="smooth", rate_walk=0.0, level_walk=BIAS_DRIFT_RATE,
+                           process_scale=None, knot_sigma=np.tile(
+                               KNOT_NOISE_FACTOR * nz / math.sqrt(per_knot), (kt.size, 1)))
+        _, covs = smooth_posterior(bias, nodes, cov=True)
+    for c in range(3):
+        lam, vec = np.linalg.eigh(covs[c])
+        order = np.argsort(lam)[::-1][:rank]
+        for j, k in enumerate(order):
+            if lam[k] <= 0:
+                continue
+            col = vec[:, k] * math.sqrt(lam[k])
+            out[:, 2 + c * rank + j] = np.interp(t, nodes, col)
     return out
 
 

@@ -70,6 +70,10 @@ def offset_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force
 
     if x.shape[0] < 10:
         return None
+    if terms.shape[1] > 5:  # offset_factors: estimated with the surface
+        joint = joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
+                                 terms, robot)
+        return None if joint is None else joint[1]
     k = robot.tool.spring_constant
     tip = robot.tool.tip_radius
     q = float(np.average(terms[:, 4], weights=w)) if terms.shape[1] > 4 else BIAS_DRIFT_RATE**2
@@ -117,6 +121,144 @@ def offset_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force
     return cov
 
 
+OFFSET_GN_STEPS = 3
+"""Gauss-Newton steps of :func:`joint_offset_fit` (from the fit and zero offset error)."""
+
+
+def _offset_perturbation(e_s, x, n, f, rot, use_force, robot):
+    """Points and normals after an offset error e_s (m, 3) [N] in S per sample."""
+    k = robot.tool.spring_constant
+    tip = robot.tool.tip_radius
+    fnorm = np.maximum(np.linalg.norm(f, axis=1), 1e-6)
+    e = np.einsum("nij,nj->ni", rot, e_s)
+    dn = (e - np.einsum("ij,ij->i", e, n)[:, None] * n) / fnorm[:, None]
+    dn[~use_force] = 0.0
+    dp = rot[:, :, 2] * (e_s[:, 2] / k)[:, None] - tip * dn
+    nn = n + dn
+    return x + dp, nn / np.linalg.norm(nn, axis=1)[:, None]
+
+
+def _tau_by_type(model, frame, x, n, t, r):
+    d, _ = __import__("surfid.fit.local", fromlist=["residuals"]).residuals(model, x, n)
+    order = np.lexsort((t, r))
+    dn = (n - model.normal_at(x))[order]
+    fr = np.asarray(frame)
+    return (autocorrelation_time(d[order]),
+            max(autocorrelation_time(dn @ fr[:3, 0]), autocorrelation_time(dn @ fr[:3, 1])))
+
+
+def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force, terms, robot,
+                     steps: int = OFFSET_GN_STEPS):
+    """The surface and the sensor offset's remaining error, estimated together.
+
+    ``terms`` are :func:`surfid.calibration.bias.offset_factors` rows: the
+    error of the offset removed at sample i is ``F_i z`` per force axis of
+    S, ``z ~ N(0, I)`` per run (the free-air knots' posterior). The error
+    moves a contact point along the spring (``e_z / k``) and turns a
+    force-direction normal by the part of ``R e`` across it over ``|F|``;
+    in contact the surface ties points and normals together, so the
+    contacts themselves tell part of ``z`` (on a small cap the points fix the
+    cap's apex laterally far better than the knots fix the lateral offset,
+    which the normals then see as a common tilt). Least squares over the
+    local parameters and ``z`` with the prior ``|z|²``: the distance and
+    normal residuals at the fit's noise levels, each widened by its
+    integrated autocorrelation time in time order (as
+    :func:`inflate_for_correlation`), Gauss-Newton from the fit and ``z = 0``
+    with numerical Jacobians.
+
+    The noise levels and correlation times are taken again from the
+    residuals corrected for the estimated offset, and the estimate repeated
+    (the offset's slow error made the normals' residuals look correlated
+    over many samples, so their information was discounted twice).
+
+    Returns ``(theta, cov_offset, z, cov)``: the local parameters in
+    ``frame``, the covariance the offset adds to the parameters' (the joint
+    covariance's surface block minus the points' and normals' alone at the
+    same noise levels: positive semi-definite), the estimate of z and the
+    joint covariance's surface block; None if it cannot be computed.
+    """
+    from surfid.fit.local import local_parameters, model_from_local, residuals
+
+    frame = np.asarray(frame)
+    kind = model.kind
+    rank = (terms.shape[1] - 2) // 3
+    runs = np.unique(terms[:, 1])
+    cols = []  # (run, axis, column) with a non-zero factor
+    for r in runs:
+        sel = terms[:, 1] == r
+        for c in range(3):
+            for j in range(rank):
+                if np.any(terms[sel, 2 + c * rank + j] != 0.0):
+                    cols.append((r, c, j))
+    w = np.asarray(w, float)
+    sw = np.sqrt(w)
+
+    def corrected(z):
+        e_s = np.zeros((x.shape[0], 3))
+        for (r, c, j), zz in zip(cols, z, strict=True):
+            if zz != 0.0:
+                e_s[:, c] += np.where(terms[:, 1] == r, terms[:, 2 + c * rank + j], 0.0) * zz
+        return _offset_perturbation(e_s, x, n, f, rot, use_force, robot)
+
+    def resid(theta, z, sd, sn):
+        xx, nn = corrected(z)
+        m = model_from_local(kind, theta, frame)
+        d, _ = residuals(m, xx, nn)
+        rn = nn - m.normal_at(xx)
+        return np.concatenate([sw * d / sd, (sw[:, None] * rn / sn).ravel()])
+
+    theta = local_parameters(model, frame)
+    k_th, k_z = theta.size, len(cols)
+    z = np.zeros(k_z)
+    h_th = 1e-6
+    prior = np.zeros(k_th + k_z)
+    prior[k_th:] = 1.0
+    try:
+        for _outer in range(2):
+            # noise levels and correlation times of the residuals corrected for
+            # the offset estimated so far (first: the fit's own)
+            m = model_from_local(kind, theta, frame)
+            xx, nn = corrected(z)
+            if _outer == 0:
+                s_d, s_n = float(sigma_d), float(sigma_n)
+            else:
+                d, _ = residuals(m, xx, nn)
+                rn = nn - m.normal_at(xx)
+                s_d = math.sqrt(float(np.sum(w * d * d) / np.sum(w)))
+                s_n = math.sqrt(float(np.sum(w * np.sum(rn * rn, axis=1)) / (2 * np.sum(w))))
+            tau_d, tau_n = _tau_by_type(m, frame, xx, nn, terms[:, 0], terms[:, 1])
+            sd, sn = s_d * math.sqrt(tau_d), s_n * math.sqrt(tau_n)
+            if not (sd > 0 and sn > 0 and math.isfinite(sd) and math.isfinite(sn)):
+                return None
+            for _ in range(max(int(steps), 1)):
+                r0 = resid(theta, z, sd, sn)
+                jac = np.empty((r0.size, k_th + k_z))
+                for a in range(k_th):
+                    th = theta.copy()
+                    th[a] += h_th
+                    jac[:, a] = (resid(th, z, sd, sn) - r0) / h_th
+                for b in range(k_z):
+                    zz = z.copy()
+                    zz[b] += 1.0  # linear in z (up to the normals' renormalisation)
+                    jac[:, k_th + b] = resid(theta, zz, sd, sn) - r0
+                h = jac.T @ jac + np.diag(prior)
+                g = jac.T @ r0 + prior * np.concatenate([np.zeros(k_th), z])
+                delta = -np.linalg.solve(h, g)
+                theta, z = theta + delta[:k_th], z + delta[k_th:]
+        cov_joint = np.linalg.inv(h)[:k_th, :k_th]
+        cov_data = np.linalg.inv(jac[:, :k_th].T @ jac[:, :k_th])
+    except (np.linalg.LinAlgError, ValueError, FitError):
+        return None
+    cov_joint = 0.5 * (cov_joint + cov_joint.T)
+    cov_off = cov_joint - cov_data
+    cov_off = 0.5 * (cov_off + cov_off.T)
+    lam, vec = np.linalg.eigh(cov_off)
+    cov_off = (vec * np.maximum(lam, 0.0)) @ vec.T
+    if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(cov_joint))):
+        return None
+    return theta, cov_off, z, cov_joint
+
+
 def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_force,
                          terms, robot, opts: Thresholds):
     """Add the sensor-offset uncertainty (:func:`offset_covariance`) to a fit.
@@ -129,6 +271,22 @@ def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_fo
     inl = np.flatnonzero(np.asarray(fit.inliers, bool))
     if inl.size < 10 or terms.shape[0] != points.shape[0]:
         return fit
+    if terms.shape[1] > 5:  # offset_factors: the offset error estimated with the surface
+        from surfid.fit.local import model_from_local
+
+        joint = joint_offset_fit(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, points[inl],
+                                 normals[inl], weights[inl], force_base[inl], rot[inl],
+                                 use_force[inl], terms[inl], robot)
+        if joint is None:
+            return fit
+        theta, _, _, cov = joint
+        try:
+            model = model_from_local(fit.kind, theta, np.asarray(fit.frame))
+        except ValueError:
+            return fit
+        stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
+                  for j, name in enumerate(fit.param_names)}
+        return dataclasses.replace(fit, model=model, covariance=cov, stderr=stderr)
     cov_sys = offset_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, points[inl],
                                normals[inl], weights[inl], force_base[inl], rot[inl],
                                use_force[inl], terms[inl], robot, opts)

@@ -34,6 +34,8 @@ NOISE_FORCE_N = 0.7
 """Default of ``sensor.noise_force_N`` [N]: the simulator's JR3 (thesis: ±0.7 N)."""
 NOISE_TORQUE_NM = 0.02
 """Default of ``sensor.noise_torque_Nm`` [N·m]: the simulator's JR3."""
+DRIFT_RATE_WALK_MN = 1.4
+"""Default of ``sensor.drift_rate_walk_mN_per_s_sqrt_s`` [mN/s^1.5]."""
 
 
 def _non_negative(r, key: str, default: float) -> float:
@@ -257,6 +259,9 @@ def robot_from_toml(text: str, label: str = "<string>") -> RobotModel:
         reset_joints=[x * DEG for x in r.vector("sensor.reset_joints_deg", 6)],
         noise_force=_non_negative(r, "sensor.noise_force_N", NOISE_FORCE_N),
         noise_torque=_non_negative(r, "sensor.noise_torque_Nm", NOISE_TORQUE_NM),
+        drift_rate_walk=_non_negative(r, "sensor.drift_rate_walk_mN_per_s_sqrt_s",
+                                      DRIFT_RATE_WALK_MN) * 1e-3,
+        drift_walk=_non_negative(r, "sensor.drift_walk_mN_per_sqrt_s", 0.0) * 1e-3,
     )
     tool = Tool(
         free_length=r.number("tool.free_length_mm") * MM,

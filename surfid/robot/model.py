@@ -203,6 +203,15 @@ class SensorMount:
         (0: unknown, no test against it).
     noise_torque : float
         Stated white noise of each torque channel per sample, 1 sigma [N·m].
+    drift_rate_walk : float
+        Smoothness of the force offset's slow (thermal) drift: the density
+        [N/s^1.5] of the random walk its rate performs (an integrated random
+        walk; the drift's rate changes by this times sqrt(t) over t).
+        :func:`surfid.calibration.bias.estimate_bias_drift` smooths the
+        free-air knots with it.
+    drift_walk : float
+        Density [N/sqrt(s)] of a rough random-walk part of the drift on top
+        (0: none; a run whose knots scatter more widens both).
     """
 
     rotation_z: float
@@ -215,13 +224,15 @@ class SensorMount:
     torque_range: float | None = None
     noise_force: float = 0.7
     noise_torque: float = 0.02
+    drift_rate_walk: float = 1.4e-3
+    drift_walk: float = 0.0
 
     def __post_init__(self) -> None:
         if self.torque_range is None:
             object.__setattr__(self, "torque_range", 0.1 * float(self.force_range))
         if not (self.force_range > 0 and self.torque_range > 0):
             raise ValueError("sensor ranges: expected positive numbers")
-        for name in ("noise_force", "noise_torque"):
+        for name in ("noise_force", "noise_torque", "drift_rate_walk", "drift_walk"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
