@@ -117,6 +117,14 @@ def estimate_drift_rate(knot_times: ArrayLike, knots: ArrayLike, knot_sigma: Arr
 
 Interpolation = Literal["smooth", "pchip", "linear"]
 
+DIFFUSE_LEVEL = 10.0
+"""Prior standard deviation [N] of the drift's level at the first knot (diffuse)."""
+
+DIFFUSE_RATE = 0.01
+"""Default prior standard deviation [N/s] of the drift's rate at the first knot
+(the robot description's ``[sensor] drift_rate_sigma_mN_per_s``)."""
+
+
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BiasDrift:
@@ -138,10 +146,10 @@ class BiasDrift:
         Samples judged in free air / in contact (or near it).
     knot_sigma : ndarray, shape (k, 3) or None
         Standard error [N] of each knot's force components.
-    rate_walk, level_walk : float
+    rate_walk, level_walk, rate_sigma : float
         Prior of the force drift (:func:`drift_kernel`): densities of its
-        rate's random walk [N/s^1.5] and of a rough random walk [N/sqrt(s)],
-        already widened by ``process_scale``.
+        rate's random walk [N/s^1.5] and of a rough random walk [N/sqrt(s)]
+        (both widened by ``process_scale``), the rate's spread [N/s].
     process_scale : ndarray, shape (3,)
         Factor (>= 1) by which each force axis' knots asked the prior's
         variance to be widened (:func:`_process_scale`).
@@ -156,6 +164,7 @@ class BiasDrift:
     knot_sigma: NDArray[np.float64] | None = None
     rate_walk: float = 0.0
     level_walk: float = 0.0
+    rate_sigma: float = DIFFUSE_RATE
     process_scale: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
@@ -240,23 +249,17 @@ class BiasDrift:
         }
 
 
-DIFFUSE_LEVEL = 10.0
-"""Prior standard deviation [N] of the drift's level at the first knot (diffuse)."""
-
-DIFFUSE_RATE = 0.1
-"""Prior standard deviation [N/s] of the drift's rate at the first knot (diffuse)."""
-
 PROCESS_SCALE_QUANTILE = 0.95
 """The knots widen the drift prior (:func:`_process_scale`) only when their
 chi-square about the smooth fit exceeds this quantile of its distribution."""
 
 
 def drift_kernel(s: ArrayLike, t: ArrayLike, t0: float, rate_walk: float,
-                 level_walk: float = 0.0) -> NDArray[np.float64]:
+                 level_walk: float = 0.0, rate_sigma: float = DIFFUSE_RATE) -> NDArray[np.float64]:
     """Prior covariance [N²] of one force axis of the drift between times s and t.
 
-    A diffuse level and rate at ``t0`` (:data:`DIFFUSE_LEVEL`,
-    :data:`DIFFUSE_RATE`), an integrated random walk (the rate wandering with
+    A diffuse level (:data:`DIFFUSE_LEVEL`) and a rate of spread
+    ``rate_sigma`` [N/s] at ``t0``, an integrated random walk (the rate wandering with
     density ``rate_walk`` [N/s^1.5]: ``q min² (3 max - min) / 6``) and a
     rough random walk (``level_walk`` [N/sqrt(s)]: ``q min``); times before
     ``t0`` count as ``t0``. Its posterior mean through the knots is a cubic
@@ -267,13 +270,13 @@ def drift_kernel(s: ArrayLike, t: ArrayLike, t0: float, rate_walk: float,
     u = np.maximum(np.asarray(s, np.float64) - t0, 0.0)[:, None]
     v = np.maximum(np.asarray(t, np.float64) - t0, 0.0)[None, :]
     lo, hi = np.minimum(u, v), np.maximum(u, v)
-    return (DIFFUSE_LEVEL**2 + DIFFUSE_RATE**2 * u * v
+    return (DIFFUSE_LEVEL**2 + rate_sigma**2 * u * v
             + rate_walk**2 * lo * lo * (3.0 * hi - lo) / 6.0 + level_walk**2 * lo)
 
 
-def _gp_parts(kt, sig, rate_walk, level_walk, scale=1.0):
+def _gp_parts(kt, sig, rate_walk, level_walk, scale=1.0, rate_sigma=DIFFUSE_RATE):
     k = drift_kernel(kt, kt, float(kt[0]), rate_walk * math.sqrt(scale),
-                     level_walk * math.sqrt(scale))
+                     level_walk * math.sqrt(scale), rate_sigma)
     return k + np.diag(np.maximum(sig, 1e-6) ** 2)
 
 
@@ -291,20 +294,21 @@ def smooth_posterior(bias: BiasDrift, t: ArrayLike, *, cov: bool = False):
     t0 = float(kt[0])
     for c in range(3):
         rw, lw = bias.rate_walk * math.sqrt(scale[c]), bias.level_walk * math.sqrt(scale[c])
-        kk = drift_kernel(kt, kt, t0, rw, lw) + np.diag(np.maximum(sig[:, c], 1e-6) ** 2)
-        ks = drift_kernel(t, kt, t0, rw, lw)
+        rs = bias.rate_sigma
+        kk = drift_kernel(kt, kt, t0, rw, lw, rs) + np.diag(np.maximum(sig[:, c], 1e-6) ** 2)
+        ks = drift_kernel(t, kt, t0, rw, lw, rs)
         # the level's diffuse prior cancels in the mean: subtract the knots' mean
         # for round-off
         ref = float(np.mean(kv[:, c]))
         sol = np.linalg.solve(kk, np.column_stack([kv[:, c] - ref, ks.T]))
         mean[:, c] = ref + ks @ sol[:, 0]
         if cov:
-            p = drift_kernel(t, t, t0, rw, lw) - ks @ sol[:, 1:]
+            p = drift_kernel(t, t, t0, rw, lw, rs) - ks @ sol[:, 1:]
             covs[c] = 0.5 * (p + p.T)
     return mean, covs
 
 
-def _process_scale(kt, kv, sig, rate_walk, level_walk) -> np.ndarray:
+def _process_scale(kt, kv, sig, rate_walk, level_walk, rate_sigma=DIFFUSE_RATE) -> np.ndarray:
     """Per force axis, the factor (>= 1) on the drift prior's variance that the knots ask for.
 
     The knots' chi-square about the prior, ``y (K + S)⁻¹ y`` with the level
@@ -326,7 +330,8 @@ def _process_scale(kt, kv, sig, rate_walk, level_walk) -> np.ndarray:
         y = kv[:, c] - float(np.mean(kv[:, c]))
 
         def stat(a, c=c, y=y):
-            return float(y @ np.linalg.solve(_gp_parts(kt, sig[:, c], rate_walk, level_walk, a), y))
+            return float(y @ np.linalg.solve(
+                _gp_parts(kt, sig[:, c], rate_walk, level_walk, a, rate_sigma), y))
 
         if stat(1.0) <= limit:
             continue
@@ -472,8 +477,10 @@ def estimate_bias_drift(
         result = _knots(t, comp, free, ok, method, chunk, min_duration)
         if method == "smooth":
             rw, lw = robot.sensor.drift_rate_walk, robot.sensor.drift_walk
-            sc = _process_scale(result.knot_times, result.knots, result.knot_sigma, rw, lw)
-            result = replace(result, rate_walk=rw, level_walk=lw, process_scale=sc)
+            rs = robot.sensor.drift_rate_sigma
+            sc = _process_scale(result.knot_times, result.knots, result.knot_sigma, rw, lw, rs)
+            result = replace(result, rate_walk=rw, level_walk=lw, rate_sigma=rs,
+                             process_scale=sc)
         offset = result.offset(t)
     return result  # type: ignore[return-value]
 
@@ -574,6 +581,9 @@ FACTOR_RANK = 8
 """Leading directions per force axis kept of the offset's posterior covariance
 in :func:`offset_factors` (the smooth drift's posterior has few)."""
 
+FACTOR_COLUMNS = 7
+"""Columns of :func:`offset_factors` before the factors."""
+
 FACTOR_SPACING = 0.5
 """[s] between the nodes at which :func:`offset_factors` evaluates the
 posterior covariance (interpolated linearly between them)."""
@@ -583,8 +593,10 @@ def offset_factors(log: ProbeLog, entry, t: np.ndarray, run: int = 0,
                    rank: int = FACTOR_RANK) -> np.ndarray:
     """The sensor offset's remaining error at times t, as a low-rank factor.
 
-    Returns shape (n, 2 + 3 rank): the time, the run and per force axis of S
-    (x, y, z) ``rank`` columns ``F`` such that the error of the offset
+    Returns shape (n, 7 + 3 rank): the time, the run, the five columns of
+    :func:`offset_terms` (the knot-noise and random-walk model, for fits
+    whose normals disagree with their points, where the offset is not
+    estimated) and per force axis of S (x, y, z) ``rank`` columns ``F`` such that the error of the offset
     removed at the samples is ``F z`` with ``z ~ N(0, I)``, independent
     between axes and runs: the leading eigen-directions of the posterior
     covariance of the drift given the run's free-air knots
@@ -599,11 +611,12 @@ def offset_factors(log: ProbeLog, entry, t: np.ndarray, run: int = 0,
     surface.
     """
     t = np.asarray(t, float).reshape(-1)
-    out = np.zeros((t.size, 2 + 3 * rank))
+    out = np.zeros((t.size, FACTOR_COLUMNS + 3 * rank))
     out[:, 0] = t
     out[:, 1] = run
     if t.size == 0:
         return out
+    out[:, 2:7] = offset_terms(log, entry, t)
     bias, noise = entry if entry is not None else (None, None)
     lo, hi = float(np.min(t)), float(np.max(t))
     m = int(np.clip(math.ceil((hi - lo) / FACTOR_SPACING) + 1, 2, 400))
@@ -619,7 +632,7 @@ def offset_factors(log: ProbeLog, entry, t: np.ndarray, run: int = 0,
             per_knot = max(bias.n_free / max(kt.size, 1), 1.0)
             nz = np.zeros(3) if noise is None else np.asarray(noise, float)
             bias = replace(bias, method="smooth", rate_walk=0.0, level_walk=BIAS_DRIFT_RATE,
-                           process_scale=None, knot_sigma=np.tile(
+                           process_scale=None, rate_sigma=0.0, knot_sigma=np.tile(
                                KNOT_NOISE_FACTOR * nz / math.sqrt(per_knot), (kt.size, 1)))
         _, covs = smooth_posterior(bias, nodes, cov=True)
     for c in range(3):
@@ -629,7 +642,7 @@ def offset_factors(log: ProbeLog, entry, t: np.ndarray, run: int = 0,
             if lam[k] <= 0:
                 continue
             col = vec[:, k] * math.sqrt(lam[k])
-            out[:, 2 + c * rank + j] = np.interp(t, nodes, col)
+            out[:, FACTOR_COLUMNS + c * rank + j] = np.interp(t, nodes, col)
     return out
 
 

@@ -121,6 +121,18 @@ def offset_covariance(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force
     return cov
 
 
+OFFSET_Z_QUANTILE = 0.999
+"""Quantile of chi-square (degrees of freedom: the offset factors) beyond which
+the offset error the contacts ask for, ``|z|²``, is implausible under the
+free-air knots' posterior: :func:`joint_offset_fit` then does not estimate it."""
+
+
+def _chi2_quantile(p: float, dof: int) -> float:
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(p, dof))
+
+
 OFFSET_GN_STEPS = 3
 """Gauss-Newton steps of :func:`joint_offset_fit` (from the fit and zero offset error)."""
 
@@ -175,20 +187,26 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
     ``frame``, the covariance the offset adds to the parameters' (the joint
     covariance's surface block minus the points' and normals' alone at the
     same noise levels: positive semi-definite), the estimate of z and the
-    joint covariance's surface block; None if it cannot be computed.
+    joint covariance's surface block; None if it cannot be computed. When
+    the estimate is implausible under the prior (``|z|²`` beyond the
+    :data:`OFFSET_Z_QUANTILE` quantile of chi-square: friction left in the
+    normals, a bending tool), the fit's own parameters, the prior's
+    propagation to them (the offset not estimated), zero and None.
     """
     from surfid.fit.local import local_parameters, model_from_local, residuals
 
     frame = np.asarray(frame)
     kind = model.kind
-    rank = (terms.shape[1] - 2) // 3
+    from surfid.calibration.bias import FACTOR_COLUMNS
+
+    rank = (terms.shape[1] - FACTOR_COLUMNS) // 3
     runs = np.unique(terms[:, 1])
     cols = []  # (run, axis, column) with a non-zero factor
     for r in runs:
         sel = terms[:, 1] == r
         for c in range(3):
             for j in range(rank):
-                if np.any(terms[sel, 2 + c * rank + j] != 0.0):
+                if np.any(terms[sel, FACTOR_COLUMNS + c * rank + j] != 0.0):
                     cols.append((r, c, j))
     w = np.asarray(w, float)
     sw = np.sqrt(w)
@@ -197,7 +215,8 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
         e_s = np.zeros((x.shape[0], 3))
         for (r, c, j), zz in zip(cols, z, strict=True):
             if zz != 0.0:
-                e_s[:, c] += np.where(terms[:, 1] == r, terms[:, 2 + c * rank + j], 0.0) * zz
+                e_s[:, c] += (np.where(terms[:, 1] == r, terms[:, FACTOR_COLUMNS + c * rank + j],
+                                       0.0) * zz)
         return _offset_perturbation(e_s, x, n, f, rot, use_force, robot)
 
     def resid(theta, z, sd, sn):
@@ -250,6 +269,15 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
     except (np.linalg.LinAlgError, ValueError, FitError):
         return None
     cov_joint = 0.5 * (cov_joint + cov_joint.T)
+    if k_z and float(z @ z) > _chi2_quantile(OFFSET_Z_QUANTILE, k_z):
+        # the contacts ask for an offset the free-air knots rule out: something
+        # else turns the normals (friction left in them, a bending tool); the
+        # offset is not estimated from them, its prior only propagated
+        jt = jac[:, :k_th]
+        sens = -cov_data @ (jt.T @ jac[:, k_th:])
+        theta0 = local_parameters(model, frame)
+        cov_off = sens @ sens.T
+        return theta0, 0.5 * (cov_off + cov_off.T), np.zeros(k_z), None
     cov_off = cov_joint - cov_data
     cov_off = 0.5 * (cov_off + cov_off.T)
     lam, vec = np.linalg.eigh(cov_off)
@@ -271,6 +299,11 @@ def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_fo
     inl = np.flatnonzero(np.asarray(fit.inliers, bool))
     if inl.size < 10 or terms.shape[0] != points.shape[0]:
         return fit
+    check = getattr(fit, "normals_check", None)
+    if terms.shape[1] > 5 and check is not None and check.flagged:
+        # the normals disagree with the points (friction, a leaning tool): an
+        # offset estimated from them would absorb that; the knots' model only
+        terms = terms[:, 2:7]
     if terms.shape[1] > 5:  # offset_factors: the offset error estimated with the surface
         from surfid.fit.local import model_from_local
 
@@ -279,11 +312,20 @@ def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_fo
                                  use_force[inl], terms[inl], robot)
         if joint is None:
             return fit
-        theta, _, _, cov = joint
+        theta, cov_sys, _, cov = joint
+        if cov is None:  # not estimated: its prior propagated, as the covariance's part
+            cov = np.asarray(fit.covariance) + cov_sys
+            stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
+                      for j, name in enumerate(fit.param_names)}
+            return dataclasses.replace(fit, covariance=cov, stderr=stderr)
         try:
             model = model_from_local(fit.kind, theta, np.asarray(fit.frame))
         except ValueError:
             return fit
+        # the fit's own covariance (inflated for the correlation) and the offset's
+        # remaining part: what fit.covariance - inflated says is the offset's
+        # (surfid.pipeline._recheck_normals)
+        cov = np.asarray(fit.covariance) + cov_sys
         stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
                   for j, name in enumerate(fit.param_names)}
         return dataclasses.replace(fit, model=model, covariance=cov, stderr=stderr)

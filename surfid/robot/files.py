@@ -262,6 +262,7 @@ def robot_from_toml(text: str, label: str = "<string>") -> RobotModel:
         drift_rate_walk=_non_negative(r, "sensor.drift_rate_walk_mN_per_s_sqrt_s",
                                       DRIFT_RATE_WALK_MN) * 1e-3,
         drift_walk=_non_negative(r, "sensor.drift_walk_mN_per_sqrt_s", 0.0) * 1e-3,
+        drift_rate_sigma=_non_negative(r, "sensor.drift_rate_sigma_mN_per_s", 10.0) * 1e-3,
     )
     tool = Tool(
         free_length=r.number("tool.free_length_mm") * MM,

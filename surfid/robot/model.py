@@ -212,6 +212,9 @@ class SensorMount:
     drift_walk : float
         Density [N/sqrt(s)] of a rough random-walk part of the drift on top
         (0: none; a run whose knots scatter more widens both).
+    drift_rate_sigma : float
+        Prior standard deviation [N/s] of the drift's rate at a run's first
+        knot (what a run with one knot extrapolates by).
     """
 
     rotation_z: float
@@ -226,13 +229,15 @@ class SensorMount:
     noise_torque: float = 0.02
     drift_rate_walk: float = 1.4e-3
     drift_walk: float = 0.0
+    drift_rate_sigma: float = 0.01
 
     def __post_init__(self) -> None:
         if self.torque_range is None:
             object.__setattr__(self, "torque_range", 0.1 * float(self.force_range))
         if not (self.force_range > 0 and self.torque_range > 0):
             raise ValueError("sensor ranges: expected positive numbers")
-        for name in ("noise_force", "noise_torque", "drift_rate_walk", "drift_walk"):
+        for name in ("noise_force", "noise_torque", "drift_rate_walk", "drift_walk",
+                     "drift_rate_sigma"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
