@@ -62,3 +62,55 @@ def test_small_cap_normals_are_force_normals_without_systematic_tilt(session):
     rms = float(np.sqrt(np.average(ang**2, weights=w)))
     assert rms < 3.8
     assert float(np.average(ang > 7.0, weights=w)) < 0.05
+
+
+def _bench():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_smallcap.py"
+    spec = importlib.util.spec_from_file_location("bench_smallcap", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("kind", "seed", "lateral"), [
+    ("sphere", 0, ("center_x", "center_y")),
+    ("sphere", 1, ("center_x", "center_y")),
+    ("cylinder", 0, ("shift_y",)),
+])
+def test_small_cap_stderr_follows_the_bound(robot, tmp_path, kind, seed, lateral):
+    # the sensor offset's error is estimated with the surface (the contacts fix
+    # the cap's apex laterally far better than the free-air knots fix the lateral
+    # offset) and its remaining error is modelled as the smooth drift's posterior:
+    # the lateral stderr is near the Cramér-Rao bound of points + normals with the
+    # bias estimated (was 3 times it: the knots' error taken as one offset of the
+    # whole run, not estimable from the contacts; seeds 0, 1: sphere centre 0.9 mm
+    # against a bound of 0.3 mm, cylinder shift 1.5 mm against 0.45 mm), and every
+    # error stays within its stderr
+    from surfid.fit.local import local_parameters
+    from surfid.io import write_log
+    from surfid.pipeline import identify
+    from surfid.sim import SensorNoise
+
+    b = _bench()
+    scene = scene_from_toml(b.SCENES[kind], robot=robot)
+    true = scene.surfaces[0].primitive
+    noise = SensorNoise()
+    res = simulate_probing(robot, scene, spiral_trajectory(robot), rng=seed, noise=noise)
+    path = tmp_path / f"{kind}.txt"
+    write_log(res.log, path, robot, format="exc")
+    rep = identify(path, robot=robot, kinds=[kind], seed=seed)
+    fit = max((f for f in rep.fits if f.kind == kind), key=lambda f: f.n_inliers)
+    frame = np.asarray(fit.frame)
+    err = dict(zip(fit.param_names,
+                   local_parameters(fit.model, frame) - local_parameters(true, frame),
+                   strict=True))
+    bound = b.session_bound(robot, res, true, frame, noise).stderr
+    for name in fit.param_names:
+        assert abs(err[name]) <= 3.5 * fit.stderr[name], name
+    for name in lateral:
+        assert fit.stderr[name] <= 1.8 * bound[name], (name, fit.stderr[name], bound[name])
+    assert fit.stderr["radius"] <= 1.8 * bound["radius"]
