@@ -322,7 +322,7 @@ def analyse_logs(
     from surfid.fit.select import with_flatness
     from surfid.io.faults import check_faults
     from surfid.report import FitData
-    from surfid.wrench.bias import offset_terms
+    from surfid.wrench.bias import offset_factors
     from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ, lowpass_wrench
     from surfid.wrench.free_air import free_air_samples
     from surfid.wrench.gravity import compensate_gravity
@@ -434,7 +434,7 @@ def analyse_logs(
         keep = geo.weights > 0
         rots.append(_sensor_rotations(robot, log.q[keep]))
         ufs.append(geo.use_force[keep])
-        bsig.append(offset_terms(log, bias_by_run.get(i), log.t[keep]))
+        bsig.append(offset_factors(log, bias_by_run.get(i), log.t[keep], run=i))
         pts.append(geo.points_base[keep])
         nrm.append(geo.normals_base[keep])
         ptime.append(log.t[keep])

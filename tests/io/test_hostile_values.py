@@ -136,7 +136,7 @@ def test_mat_absurd_force_and_nan_joint_are_invalid(tmp_path, robot):
     import scipy.io
 
     data = scipy.io.loadmat(path)
-    data["f"][12, 2] = -1e308  # was: ValueError in calibration/bias.py offset during fit
+    data["f"][12, 2] = -1e308  # was: ValueError in wrench/bias.py offset during fit
     data["q"][20, 3] = np.nan
     scipy.io.savemat(path, {k: v for k, v in data.items() if not k.startswith("__")})
     [log] = read_log(path, robot)
