@@ -10,6 +10,7 @@ change of results is intended, and say so in the commit message.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import tempfile
@@ -42,6 +43,13 @@ def fit_report(path: Path, workdir: Path, *, session: bool) -> dict:
     from surfid.cli import main
 
     runner = CliRunner()
+    # inputs named relative to the repository, as a user in it would: the session
+    # file records the source path as given, so it must not depend on the checkout
+    with contextlib.chdir(ROOT):
+        return _fit_report(runner, main, path.relative_to(ROOT), workdir, session=session)
+
+
+def _fit_report(runner, main, path: Path, workdir: Path, *, session: bool) -> dict:
     target = path
     if session:
         target = workdir / (path.stem + ".mcap")

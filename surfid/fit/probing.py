@@ -288,6 +288,26 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
     return theta, cov_off, z, cov_joint
 
 
+def _residual_fields(model, points, normals, weights, inl) -> dict:
+    """The fields of a SurfaceFit that depend on its model, for ``model`` on ``points[inl]``.
+
+    ``params``, ``rms_m`` (weighted like :func:`surfid.fit.refine`) and
+    ``normal_rms_rad`` of the points and normals as given: when the joint
+    offset fit moves the model, the report describes the moved model against
+    the contact points it writes.
+    """
+    from surfid.fit.local import residuals
+
+    d, cos = residuals(model, points[inl], normals[inl])
+    w = np.asarray(weights, np.float64)[inl]
+    angles = np.arccos(np.clip(cos, -1.0, 1.0))
+    params = {key: (tuple(v) if isinstance(v, list) else v)
+              for key, v in model.to_dict().items() if key != "kind"}
+    return {"params": params,
+            "rms_m": float(np.sqrt(np.sum(w * d * d) / np.sum(w))),
+            "normal_rms_rad": float(np.sqrt(np.mean(angles * angles)))}
+
+
 def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_force,
                          terms, robot, opts: Thresholds):
     """Add the sensor-offset uncertainty (:func:`offset_covariance`) to a fit.
@@ -329,7 +349,8 @@ def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_fo
         cov = np.asarray(fit.covariance) + cov_sys
         stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
                   for j, name in enumerate(fit.param_names)}
-        return dataclasses.replace(fit, model=model, covariance=cov, stderr=stderr)
+        return dataclasses.replace(fit, model=model, covariance=cov, stderr=stderr,
+                                   **_residual_fields(model, points, normals, weights, inl))
     cov_sys = offset_covariance(fit.model, fit.frame, fit.sigma_d, fit.sigma_n, points[inl],
                                normals[inl], weights[inl], force_base[inl], rot[inl],
                                use_force[inl], terms[inl], robot, opts)
