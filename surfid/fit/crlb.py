@@ -30,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 from .._validate import as_finite, as_points
 from .local import PARAM_NAMES, grouped_stderr, normal_equations
 from .primitives import Primitive
-from .result import _inverse
+from .uncertainty import _inverse
 
 __all__ = ["CramerRaoBound", "crlb", "perturb_normals", "probing_crlb"]
 

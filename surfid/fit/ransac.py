@@ -32,10 +32,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
+from .checks import _classify, check_inputs, check_thresholds
 from .local import residuals
 from .primitives import KINDS, Cylinder, Plane, Primitive, Sphere
 from .refine import _lm
-from .result import _classify, check_inputs, check_thresholds
 
 __all__ = ["RansacResult", "ransac", "ransac_arrays"]
 

@@ -26,6 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FitError
+from .bic import _bic_from_residuals, _data_extent
+from .checks import _classify, check_inputs, check_thresholds
 from .consistency import check_equations, order_tau, reconcile_normals
 from .local import (
     PARAM_NAMES,
@@ -41,16 +43,8 @@ from .local import (
     residuals,
 )
 from .primitives import Primitive
-from .result import (
-    SurfaceFit,
-    _bic_from_residuals,
-    _classify,
-    _data_extent,
-    _extent,
-    check_inputs,
-    check_thresholds,
-    uncertainty,
-)
+from .result import SurfaceFit
+from .uncertainty import _extent, uncertainty
 
 __all__ = ["refine", "refine_arrays"]
 

@@ -1,10 +1,10 @@
-"""Result of a surface fit, its uncertainty and the model-selection criterion.
+"""Result of a surface fit: :class:`SurfaceFit` and, for planes, its :class:`Flatness`.
 
-:class:`SurfaceFit` (frozen) with, for planes, its :class:`Flatness`; the
-covariance and coverage diagnostics of the local parameters
-(:func:`uncertainty`), the robust BIC
-(:func:`robust_bic`, :func:`parameter_penalty`) and the input checks shared by
-the fitters. Conventions are in ``docs/fitting.md``.
+The covariance and coverage diagnostics of the local parameters
+(:func:`uncertainty`, in :mod:`surfid.fit.uncertainty`), the robust BIC
+(:func:`robust_bic`, :func:`parameter_penalty`, in :mod:`surfid.fit.bic`) and
+the input checks shared by the fitters (:mod:`surfid.fit.checks`) are
+importable from here too. Conventions are in ``docs/fitting.md``.
 """
 
 from __future__ import annotations
@@ -18,16 +18,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .._validate import as_finite, as_points
+from .._validate import as_points
 from ..units import DEG, MM
-from .local import (
-    PARAM_NAMES,
-    NormalEquations,
-    frame_columns,
-    grouped_stderr,
-    residuals,
-)
-from .primitives import Cylinder, Plane, Primitive
+from .bic import _bic_from_residuals as _bic_from_residuals
+from .bic import _data_extent as _data_extent
+from .bic import _robust_bic as _robust_bic
+from .bic import parameter_penalty, robust_bic
+from .checks import _classify as _classify
+from .checks import check_inputs, check_thresholds, classify
+from .local import grouped_stderr
+from .primitives import Plane, Primitive
+from .uncertainty import ENTANGLEMENT_LIMIT, NORMALS_ONLY_LIMIT, uncertainty
+from .uncertainty import _extent as _extent
+from .uncertainty import _inverse as _inverse
 
 __all__ = [
     "ENTANGLEMENT_LIMIT",
@@ -42,118 +45,6 @@ __all__ = [
     "robust_bic",
     "uncertainty",
 ]
-
-#: marginal / conditional standard-error ratio above which a parameter is
-#: flagged (it is strongly entangled with others by the probed region)
-ENTANGLEMENT_LIMIT = 10.0
-#: a parameter is flagged when quartering the normals' information (doubling
-#: sigma_n) would grow its standard error by more than this factor: the
-#: normals then carry at least 2/3 of its information (a parameter known only
-#: through the normals gives 2)
-NORMALS_ONLY_LIMIT = math.sqrt(2.0)
-
-
-# --------------------------------------------------------------------------
-# input checks (public boundary)
-
-
-def check_inputs(
-    points: ArrayLike, normals: ArrayLike, weights: ArrayLike | None
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """Validate points (n, 3) [m], normals (n, 3) (normalised), weights (n,)."""
-    x = as_finite(as_points(points, "points"), "points")
-    n = as_finite(as_points(normals, "normals"), "normals")
-    if x.ndim != 2 or n.shape != x.shape:
-        raise ValueError(
-            f"points, normals: expected matching shapes (n, 3), got {x.shape} and {n.shape}"
-        )
-    norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-    if np.any(norm < 1e-12):
-        raise ValueError(
-            f"normals: expected non-zero vectors, {int(np.sum(norm < 1e-12))} are zero"
-        )
-    n = n / norm[:, None]
-    if weights is None:
-        w = np.ones(x.shape[0])
-    else:
-        w = as_finite(np.ascontiguousarray(weights, dtype=np.float64), "weights")
-        if w.shape != (x.shape[0],):
-            raise ValueError(f"weights: expected shape ({x.shape[0]},), got {w.shape}")
-        if np.any(w < 0.0):
-            raise ValueError("weights: expected values >= 0")
-    return x, n, w
-
-
-def check_thresholds(
-    distance_threshold: float, angle_threshold: float
-) -> tuple[float, float]:
-    """Validate the inlier thresholds [m] and [rad]."""
-    td, ta = float(distance_threshold), float(angle_threshold)
-    if not (math.isfinite(td) and td > 0.0):
-        raise ValueError(
-            f"distance_threshold: expected a value > 0 [m], got {distance_threshold!r}"
-        )
-    if not (math.isfinite(ta) and 0.0 < ta < math.pi):
-        raise ValueError(
-            f"angle_threshold: expected a value in (0, pi) [rad], got {angle_threshold!r}"
-        )
-    return td, ta
-
-
-def classify(
-    model: Primitive,
-    points: ArrayLike,
-    normals: ArrayLike,
-    distance_threshold: float,
-    angle_threshold: float,
-) -> NDArray[np.bool_]:
-    """Inliers: ``|d| <= distance_threshold`` and angle ``<= angle_threshold``.
-
-    Both tests must pass; they are separate, not one mixed score.
-
-    Parameters
-    ----------
-    model : Plane, Cylinder or Sphere
-    points : array-like, shape (n, 3)
-        Positions [m].
-    normals : array-like, shape (n, 3)
-        Measured normals (normalised here).
-    distance_threshold : float
-        Orthogonal distance limit [m].
-    angle_threshold : float
-        Limit of the angle between measured and model normal [rad].
-
-    Returns
-    -------
-    inliers : ndarray of bool, shape (n,)
-
-    Examples
-    --------
-    >>> from surfid.fit.primitives import Plane
-    >>> classify(Plane(normal=[0, 0, 1], offset=0.0),
-    ...          [[0, 0, 1e-4], [0, 0, 5e-3], [0, 0, 0]],
-    ...          [[0, 0, 2.0], [0, 0, 1], [1, 0, 0]], 1e-3, 0.2).tolist()
-    [True, False, False]
-    """
-    x, n, _ = check_inputs(points, normals, None)
-    td, ta = check_thresholds(distance_threshold, angle_threshold)
-    return _classify(model, x, n, td, ta)
-
-
-def _classify(
-    model: Primitive,
-    x: NDArray[np.float64],
-    n: NDArray[np.float64],
-    td: float,
-    ta: float,
-) -> NDArray[np.bool_]:
-    """:func:`classify` on validated arrays (unit normals)."""
-    d, cos = residuals(model, x, n)
-    return (np.abs(d) <= td) & (cos >= math.cos(ta))
-
-
-# --------------------------------------------------------------------------
-# result
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -363,252 +254,3 @@ class SurfaceFit:
         """Group standard errors (axis angle, axis position, ...), see
         :func:`surfid.fit.grouped_stderr`."""
         return grouped_stderr(self.kind, self.covariance)
-
-
-# --------------------------------------------------------------------------
-# uncertainty and model selection
-
-
-def _extent(
-    model: Primitive,
-    x: NDArray[np.float64],
-    inl: NDArray[np.bool_],
-    frame: NDArray[np.float64],
-) -> dict[str, float]:
-    u, v, z = (c[inl] for c in frame_columns(x, frame))
-    if isinstance(model, Plane):
-        return {"size_x": float(np.ptp(u)), "size_y": float(np.ptp(v))}
-    if isinstance(model, Cylinder):
-        # largest empty gap of the azimuths, on a 0.1° histogram (O(n))
-        bins = 3600
-        ang = np.arctan2(v, u)
-        idx = np.minimum(
-            ((ang + np.pi) * (bins / (2.0 * np.pi))).astype(np.intp), bins - 1
-        )
-        occupied = np.bincount(idx, minlength=bins) > 0
-        longest = _longest_circular_run(~occupied)
-        if 0 < longest < bins:
-            # exact: the azimuths' range, measured from the middle of the gap
-            start = _longest_circular_run_start(~occupied)
-            mid = -np.pi + (start + 0.5 * longest) * (2.0 * np.pi / bins)
-            rel = np.mod(ang - mid, 2.0 * np.pi)
-            return {"angle": float(np.ptp(rel)), "length": float(np.ptp(z))}
-        gap = min(longest, bins) * (2.0 * np.pi / bins)
-        return {"angle": float(2.0 * np.pi - gap), "length": float(np.ptp(z))}
-    cz = z / np.sqrt(u * u + v * v + z * z)
-    return {"half_angle": float(np.arccos(np.clip(cz.min(), -1.0, 1.0)))}
-
-
-def _longest_circular_run_start(flags: NDArray[np.bool_]) -> int:
-    """Index where the longest circular run of True starts (flags neither all
-    True nor all False)."""
-    start = int(np.argmin(flags))  # rotate so that the array starts with False
-    f = np.concatenate([np.roll(flags, -start), [False]]).astype(np.int8)
-    edges = np.diff(np.concatenate([[0], f]))
-    ups, downs = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    j = int(np.argmax(downs - ups))
-    return (int(ups[j]) + start) % flags.size
-
-
-def _longest_circular_run(flags: NDArray[np.bool_]) -> int:
-    """Length of the longest run of True in a circular boolean array."""
-    if flags.all():
-        return int(flags.size)
-    if not flags.any():
-        return 0
-    start = int(np.argmin(flags))  # rotate so that the array starts with False
-    f = np.concatenate([np.roll(flags, -start), [False]]).astype(np.int8)
-    edges = np.diff(np.concatenate([[0], f]))
-    return int(np.max(np.flatnonzero(edges == -1) - np.flatnonzero(edges == 1)))
-
-
-def _inverse(h: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Inverse of a symmetric PSD matrix; inf rows/columns where singular."""
-    k = h.shape[0]
-    scale = np.sqrt(np.maximum(np.diag(h), 0.0))
-    ok = scale > 0.0
-    out = np.full((k, k), np.inf)
-    if not np.any(ok):
-        return out
-    s = scale[ok]
-    hn = h[np.ix_(ok, ok)] / np.outer(s, s)
-    evals, evecs = np.linalg.eigh(hn)
-    if evals.min() <= 1e-13 * evals.max():
-        # null directions: leave the parameters that take part in them undetermined
-        bad = np.any(np.abs(evecs[:, evals <= 1e-13 * evals.max()]) > 1e-6, axis=1)
-        good = ~bad
-        sub = np.full((s.size, s.size), np.inf)
-        if np.any(good):
-            sub[np.ix_(good, good)] = np.linalg.inv(hn[np.ix_(good, good)])
-        inv = sub
-    else:
-        inv = (evecs / evals) @ evecs.T
-    with np.errstate(invalid="ignore"):
-        out[np.ix_(ok, ok)] = inv / np.outer(s, s)
-    return out
-
-
-def uncertainty(
-    kind: str,
-    eq: NormalEquations,
-    sum_w: float,
-    sigma_d: float,
-    sigma_n: float,
-) -> tuple[NDArray[np.float64], tuple[str, ...]]:
-    """Covariance (k, k) of the local parameters and the poorly determined names.
-
-    ``eq`` holds the normal equations at the optimum over the inliers, whose
-    weights sum to ``sum_w``. The covariance is the sandwich
-    ``H⁻¹ M H⁻¹`` with ``H`` the weighted Gauss-Newton matrix and ``M`` the
-    same sums weighted by the observed residual variances of distances and
-    normals; when ``sigma_d``, ``sigma_n`` are the estimated noise levels (the
-    default) it reduces to ``s² H⁻¹``, the inverse matrix scaled by the
-    residual variance.
-    """
-    names = PARAM_NAMES[kind]
-    k = len(names)
-    sd2, sn2 = sigma_d**2, sigma_n**2
-    dof = 3.0 * sum_w - k
-    if dof <= 0:
-        return np.full((k, k), np.inf), names
-    # residual variances of each kind of residual (dof-corrected)
-    corr = 3.0 * sum_w / dof
-    vd = eq.s_d / sum_w * corr
-    vn = eq.s_n / (2.0 * sum_w) * corr
-    h = eq.h_d / sd2 + eq.h_n / sn2
-    meat = eq.h_d * (vd / sd2**2) + eq.h_n * (vn / sn2**2)
-    hi = _inverse(h)
-    cov = np.full((k, k), np.inf)
-    ok = np.isfinite(np.diag(hi))
-    if np.any(ok):
-        sub = hi[np.ix_(ok, ok)]
-        cov[np.ix_(ok, ok)] = sub @ meat[np.ix_(ok, ok)] @ sub
-    # a negative variance is round-off of a (nearly) singular H: not determined
-    neg = np.flatnonzero(~(np.diag(cov) >= 0.0))
-    cov[neg, :] = np.inf
-    cov[:, neg] = np.inf
-    # coverage diagnostics on the effective information (noise as estimated)
-    info = eq.h_d / max(vd, 1e-300) + eq.h_n / max(vn, 1e-300)
-    var = np.diag(_inverse(info))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        entangled = np.sqrt(var * np.diag(info))
-        var_weak = np.diag(
-            _inverse(eq.h_d / max(vd, 1e-300) + eq.h_n / (4.0 * max(vn, 1e-300)))
-        )
-        normals_only = np.sqrt(var_weak / var)
-    poor = tuple(
-        name
-        for j, name in enumerate(names)
-        if not np.isfinite(cov[j, j])
-        or entangled[j] > ENTANGLEMENT_LIMIT
-        or not (normals_only[j] <= NORMALS_ONLY_LIMIT)
-    )
-    return cov, poor
-
-
-def robust_bic(
-    model: Primitive,
-    points: ArrayLike,
-    normals: ArrayLike,
-    *,
-    sigma_d: float,
-    sigma_n: float,
-    distance_threshold: float,
-    angle_threshold: float,
-    weights: ArrayLike | None = None,
-) -> float:
-    """Bayesian information criterion with a robust (inlier + uniform) likelihood.
-
-    Each point costs ``-2 ln(exp(-χ²/2) + exp(-τ²/2))`` with
-    ``χ² = d²/σ_d² + |n - n̂|²/σ_n²`` and ``τ²`` the χ² of a point at both
-    thresholds: about χ² for points on the model, about τ² for points off it
-    (outliers, other surfaces), smooth in between so that no single
-    borderline point flips a comparison. The total plus ``k`` times
-    :func:`parameter_penalty` (k = parameter count; ``max(ln Σw,
-    2 ln(L / σ_d))``, L the bounding-box diagonal of the points) is returned.
-    Models compared must use the same ``sigma_d`` and ``sigma_n``.
-
-    Parameters
-    ----------
-    model : Plane, Cylinder or Sphere
-    points, normals : array-like, shape (n, 3)
-        Positions [m] and normals (normalised here).
-    sigma_d : float
-        Distance noise [m].
-    sigma_n : float
-        Normal noise per axis [rad].
-    distance_threshold, angle_threshold : float
-        Inlier thresholds [m], [rad].
-    weights : array-like, shape (n,), optional
-
-    Returns
-    -------
-    bic : float
-        Lower is better.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from surfid.fit.primitives import Plane
-    >>> pts = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    >>> nrm = np.tile([0.0, 0.0, 1.0], (3, 1))
-    >>> b = robust_bic(Plane(normal=[0, 0, 1], offset=0.0), pts, nrm, sigma_d=1e-3,
-    ...                sigma_n=0.05, distance_threshold=4e-3, angle_threshold=0.2)
-    >>> bool(np.isclose(b, 3 * 2 * np.log(np.sqrt(2) / 1e-3), atol=1e-6))
-    True
-    """
-    x, n, w = check_inputs(points, normals, weights)
-    td, ta = check_thresholds(distance_threshold, angle_threshold)
-    return _robust_bic(model, x, n, w, float(sigma_d), float(sigma_n), td, ta)
-
-
-def _robust_bic(
-    model: Primitive,
-    x: NDArray[np.float64],
-    n: NDArray[np.float64],
-    w: NDArray[np.float64],
-    sigma_d: float,
-    sigma_n: float,
-    td: float,
-    ta: float,
-) -> float:
-    d, cos = residuals(model, x, n)
-    return _bic_from_residuals(
-        model.n_params, d, cos, w, sigma_d, sigma_n, td, ta, _data_extent(x)
-    )
-
-
-def _bic_from_residuals(
-    k: int,
-    d: NDArray[np.float64],
-    cos: NDArray[np.float64],
-    w: NDArray[np.float64],
-    sigma_d: float,
-    sigma_n: float,
-    td: float,
-    ta: float,
-    extent: float,
-) -> float:
-    chi2 = d * d / sigma_d**2 + np.maximum(2.0 - 2.0 * cos, 0.0) / sigma_n**2
-    tau2 = (td / sigma_d) ** 2 + (2.0 - 2.0 * math.cos(ta)) / sigma_n**2
-    cost = float(np.sum(w * (-2.0 * np.logaddexp(-0.5 * chi2, -0.5 * tau2))))
-    return cost + k * parameter_penalty(float(np.sum(w)), extent, sigma_d)
-
-
-def parameter_penalty(n: float, extent: float, sigma_d: float) -> float:
-    """Cost of one parameter in :func:`robust_bic`: ``max(ln n, 2 ln(L / σ_d))``.
-
-    ``ln n`` is the BIC term; ``2 ln(L / σ_d)`` (L the extent of the data [m])
-    is the geometric MDL term (Kanatani), the cost of stating a parameter to
-    the precision the noise allows. The larger one applies, so a curvature
-    that is barely significant (a plane seen along a ring fitted by a sphere
-    of 30 m) does not win by chance.
-    """
-    geometric = 2.0 * math.log(max(extent / sigma_d, 1.0))
-    return max(math.log(max(n, 1.0)), geometric)
-
-
-def _data_extent(x: NDArray[np.float64]) -> float:
-    """Bounding-box diagonal [m] (of a stride sample for large inputs)."""
-    probe = x[:: max(1, x.shape[0] // 8192)]
-    return float(np.linalg.norm(probe.max(axis=0) - probe.min(axis=0)))

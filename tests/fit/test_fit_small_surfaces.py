@@ -160,21 +160,22 @@ def test_note_when_the_connected_part_is_too_small():
 
 
 def test_note_when_the_refit_fails(monkeypatch):
-    from surfid.fit import select
+    from surfid.fit import extract, surface
 
     pts, nrm = _two_planes()
-    original = select.refine_arrays
+    original = surface.refine_arrays
     calls = {"n": 0}
 
     def fourth_fails(*args, **kwargs):
-        # per round: the fit of the plane kind, then the refit of its connected
-        # part; the 4th call is the second round's refit
+        # per round: the fit of the plane kind (surface), then the refit of its
+        # connected part (extract); the 4th call is the second round's refit
         calls["n"] += 1
         if calls["n"] == 4:
             raise FitError("plane refinement: 3 inliers of 300, need at least 6")
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(select, "refine_arrays", fourth_fails)
+    monkeypatch.setattr(surface, "refine_arrays", fourth_fails)
+    monkeypatch.setattr(extract, "refine_arrays", fourth_fails)
     notes: list[ExtractionNote] = []
     fits = extract_surfaces(pts, nrm, notes=notes, **KW)
     assert len(fits) == 1
