@@ -72,7 +72,8 @@ def robust_bic(
     """
     x, n, w = check_inputs(points, normals, weights)
     td, ta = check_thresholds(distance_threshold, angle_threshold)
-    return _robust_bic(model, x, n, w, float(sigma_d), float(sigma_n), td, ta)
+    return _robust_bic(model, x, n, w, sigma_d=float(sigma_d), sigma_n=float(sigma_n),
+                       td=td, ta=ta)
 
 
 def _robust_bic(
@@ -80,6 +81,7 @@ def _robust_bic(
     x: NDArray[np.float64],
     n: NDArray[np.float64],
     w: NDArray[np.float64],
+    *,
     sigma_d: float,
     sigma_n: float,
     td: float,
@@ -87,7 +89,8 @@ def _robust_bic(
 ) -> float:
     d, cos = residuals(model, x, n)
     return _bic_from_residuals(
-        model.n_params, d, cos, w, sigma_d, sigma_n, td, ta, _data_extent(x)
+        model.n_params, d, cos, w, sigma_d=sigma_d, sigma_n=sigma_n, td=td, ta=ta,
+        extent=_data_extent(x),
     )
 
 
@@ -96,6 +99,7 @@ def _bic_from_residuals(
     d: NDArray[np.float64],
     cos: NDArray[np.float64],
     w: NDArray[np.float64],
+    *,
     sigma_d: float,
     sigma_n: float,
     td: float,

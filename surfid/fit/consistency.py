@@ -220,7 +220,8 @@ class NormalsCheck:
             unit, scale = ("°", 180.0 / math.pi) if name.startswith("tilt") else (" mm", 1e3)
             moved.append(f"{name} {shift * scale:+.3g}{unit} ({abs(shift) / before:.2g}× its "
                          "stderr before)")
-        what = ("moved " + ", ".join(moved)) if moved else "moved no parameter by more than its stderr"
+        what = (("moved " + ", ".join(moved)) if moved
+                else "moved no parameter by more than its stderr")
         return (f"its normals disagree with its points ({text}): the normals were "
                 f"down-weighted (σ_n × {self.sigma_n_factor:.3g} in the directions both fix), "
                 f"which {what}, and the stderr widened to cover the remaining discrepancy")

@@ -211,6 +211,7 @@ def curvature_beyond_floor(
 def _replacement_fits(
     cand: SurfaceFit,
     x: NDArray[np.float64],
+    *,
     td: float,
     floor: float,
     sagitta_m: float,

@@ -571,11 +571,15 @@ def _floor_test(best, f, cands, idx, x, n, w, tau, extras, opts, kinds):
             m = m[idx]
         return dataclasses.replace(g, inliers=m, n_inliers=int(m.sum()))
 
+    se_known: dict = {}  # fit (hashed by identity) -> stderr: each costs an offset fit
+
     def se_radius(g):
-        se = float(g.stderr.get("radius", math.inf)) * math.sqrt(tau)
-        if extras is not None:  # and the sensor-offset uncertainty
-            se = math.hypot(se, offset_radius_stderr(g, idx, x, n, w, extras, opts))
-        return se
+        if g not in se_known:
+            se = float(g.stderr.get("radius", math.inf)) * math.sqrt(tau)
+            if extras is not None:  # and the sensor-offset uncertainty
+                se = math.hypot(se, offset_radius_stderr(g, idx, x, n, w, extras, opts))
+            se_known[g] = se
+        return se_known[g]
 
     def single(kind):
         return next((g[0] for g in cands if len(g) == 1 and g[0].kind == kind), None)
@@ -593,10 +597,11 @@ def _floor_test(best, f, cands, idx, x, n, w, tau, extras, opts, kinds):
                 b, group = on_x(f), [f]
             else:
                 half = math.asin(min(0.5 * length / radius, 1.0))
-                cand = _refit_as(b, cyl.model, x, n, w, td, ta, s_ax, half)
+                cand = _refit_as(b, cyl.model, x, n, w, td=td, ta=ta, widen_d=s_ax,
+                                 widen_a=half)
                 if cand is not None and _replacement_fits(
-                        cand, x, td, floor, s_ax, radius, se_radius(b),
-                        CURVATURE_SIGMA):
+                        cand, x, td=td, floor=floor, sagitta_m=s_ax, radius=radius,
+                        radius_stderr=se_radius(b), z=CURVATURE_SIGMA):
                     reason = (f"the sphere (R {radius * 1e3:.1f} mm) curves along the axis "
                               f"by {s_ax * 1e3:.2f} mm over {length * 1e3:.0f} mm, not "
                               f"clearly more than the systematic floor {floor * 1e3:.2f} mm: "
@@ -612,11 +617,12 @@ def _floor_test(best, f, cands, idx, x, n, w, tau, extras, opts, kinds):
             plane = single("plane")
             start = plane.model if plane is not None else _plane_through(b, x, n)
             half = math.asin(min(0.5 * chord / radius, 1.0))
-            cand = _refit_as(b, start, x, n, w, td, ta, s_c, half)
+            cand = _refit_as(b, start, x, n, w, td=td, ta=ta, widen_d=s_c, widen_a=half)
             if cand is None and plane is not None:
                 cand = on_x(plane)
             if cand is not None and not _replacement_fits(
-                    cand, x, td, floor, s_c, radius, se, CURVATURE_SIGMA):
+                    cand, x, td=td, floor=floor, sagitta_m=s_c, radius=radius,
+                    radius_stderr=se, z=CURVATURE_SIGMA):
                 cand = None  # no bow within the floor: a cut through the curve
             if cand is not None:
                 cand = with_flatness(cand, x, rejected_kind=b.kind, rejected_radius=radius,

@@ -231,7 +231,8 @@ def _local_optimise(
         previous = inl
         try:
             cand, _ = _lm(
-                model, x[inl], n[inl], w[inl], td / 3.0, ta / 3.0, 4, max_radius
+                model, x[inl], n[inl], w[inl], sigma_d=td / 3.0, sigma_n=ta / 3.0,
+                max_iterations=4, max_radius=max_radius,
             )
         except FitError:
             break

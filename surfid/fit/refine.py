@@ -60,6 +60,7 @@ def _lm(
     x: NDArray[np.float64],
     n: NDArray[np.float64],
     w: NDArray[np.float64],
+    *,
     sigma_d: float,
     sigma_n: float,
     max_iterations: int,
@@ -255,13 +256,13 @@ def _solve_loop(
     x: NDArray[np.float64],
     n: NDArray[np.float64],
     w: NDArray[np.float64],
+    inl: NDArray[np.bool_],
+    *,
     td: float,
     ta: float,
-    inl: NDArray[np.bool_],
     sd: float,
     sn: float,
-    fixed_d: bool,
-    fixed_n: bool,
+    fixed: tuple[bool, bool],
     reclassify: bool,
     max_iterations: int,
     max_radius: float,
@@ -269,7 +270,9 @@ def _solve_loop(
     """Alternate solve, noise estimation and inlier selection until stable.
 
     For planes also returns the moments of the final inliers (or None when
-    the loop stopped on the iteration limit with a changed set)."""
+    the loop stopped on the iteration limit with a changed set). ``fixed``: whether
+    ``sd`` and ``sn`` are given (kept) rather than estimated."""
+    fixed_d, fixed_n = fixed
     need = 2 * model.n_params
     total_it = 0
     mom = None
@@ -279,12 +282,14 @@ def _solve_loop(
             wi = w * inl
             mom = plane_moments(x, n, wi)
             model, it = _lm(
-                model, x, n, wi, sd, sn, max_iterations, max_radius, moments=mom
+                model, x, n, wi, sigma_d=sd, sigma_n=sn, max_iterations=max_iterations,
+                max_radius=max_radius, moments=mom,
             )
             s_d, s_n = plane_cost(model, mom)  # type: ignore[arg-type]
         else:
             xi, ni, wi = x[inl], n[inl], w[inl]
-            model, it = _lm(model, xi, ni, wi, sd, sn, max_iterations, max_radius)
+            model, it = _lm(model, xi, ni, wi, sigma_d=sd, sigma_n=sn,
+                            max_iterations=max_iterations, max_radius=max_radius)
             s_d, s_n = cost_terms(model, xi, ni, wi)
         total_it += it
         sw = float(np.sum(wi))
@@ -347,19 +352,9 @@ def refine_arrays(
         stride = math.ceil(n_inl / _MAX_REFINE_POINTS)
         sub = slice(None, None, stride)
         model, _, sd, sn, total_it, _ = _solve_loop(
-            model,
-            x[sub],
-            n[sub],
-            w[sub],
-            td,
-            ta,
-            inl[sub],
-            sd,
-            sn,
-            *fixed,
-            reclassify,
-            max_iterations,
-            max_radius,
+            model, x[sub], n[sub], w[sub], inl[sub], td=td, ta=ta, sd=sd, sn=sn,
+            fixed=fixed, reclassify=reclassify, max_iterations=max_iterations,
+            max_radius=max_radius,
         )
         if reclassify:
             inl = _classify(model, x, n, td, ta) & (w > 0.0)
@@ -367,7 +362,8 @@ def refine_arrays(
             raise _too_few(model.kind, int(np.count_nonzero(inl)), x.shape[0], need)
         xi, ni, wi = x[inl], n[inl], w[inl]
         centre = _centroid(xi, wi)
-        model, eq, it = _gauss_newton(model, xi, ni, wi, centre, sd, sn, fixed)
+        model, eq, it = _gauss_newton(model, xi, ni, wi, centre=centre, sd=sd, sn=sn,
+                                     fixed=fixed)
         total_it += it
         sw = float(np.sum(wi))
         if sigma_d is None:
@@ -376,19 +372,8 @@ def refine_arrays(
             sn = max(math.sqrt(eq.s_n / (2.0 * sw)), 1e-12)
     else:
         model, inl, sd, sn, total_it, last_moments = _solve_loop(
-            model,
-            x,
-            n,
-            w,
-            td,
-            ta,
-            inl,
-            sd,
-            sn,
-            *fixed,
-            reclassify,
-            max_iterations,
-            max_radius,
+            model, x, n, w, inl, td=td, ta=ta, sd=sd, sn=sn, fixed=fixed,
+            reclassify=reclassify, max_iterations=max_iterations, max_radius=max_radius,
         )
     if int(np.count_nonzero(inl)) < need:
         raise _too_few(model.kind, int(np.count_nonzero(inl)), x.shape[0], need)
@@ -435,7 +420,8 @@ def refine_arrays(
         poorly_determined=poor,
         extent=_extent(model, x, inl, frame),
         bic=_bic_from_residuals(
-            model.n_params, d_all, cos_all, w, sd, sn, td, ta, _data_extent(x)
+            model.n_params, d_all, cos_all, w, sigma_d=sd, sigma_n=sn, td=td, ta=ta,
+            extent=_data_extent(x),
         ),
         n_iterations=total_it,
         normals_check=check,
@@ -447,6 +433,7 @@ def _gauss_newton(
     x: NDArray[np.float64],
     n: NDArray[np.float64],
     w: NDArray[np.float64],
+    *,
     centre: NDArray[np.float64],
     sd: float,
     sn: float,

@@ -210,6 +210,7 @@ def _refit_as(
     x: NDArray[np.float64],
     n: NDArray[np.float64],
     w: NDArray[np.float64],
+    *,
     td: float,
     ta: float,
     widen_d: float,
@@ -305,7 +306,8 @@ def select_model(
     allowed = set(kinds) if kinds is not None else {f.kind for f in fits}
     sd = min(f.sigma_d for f in fits)
     sn = min(f.sigma_n for f in fits)
-    bics = {f.kind: _robust_bic(f.model, x, n, w, sd, sn, td, ta) for f in fits}
+    noise = {"sigma_d": sd, "sigma_n": sn, "td": td, "ta": ta}  # common to all candidates
+    bics = {f.kind: _robust_bic(f.model, x, n, w, **noise) for f in fits}
     by_kind = {f.kind: f for f in fits}
     best = min(fits, key=lambda f: bics[f.kind])
 
@@ -322,13 +324,14 @@ def select_model(
             SAGITTA_SIGMA)
         if not keep:
             half = math.asin(min(0.5 * length / radius, 1.0))
-            cand = _refit_as(best, cyl.model, x, n, w, td, ta, s_ax, half)
+            cand = _refit_as(best, cyl.model, x, n, w, td=td, ta=ta, widen_d=s_ax,
+                             widen_a=half)
             if cand is not None and _replacement_fits(
-                cand, x, td, floor(length), s_ax, radius,
-                float(best.stderr.get("radius", math.inf)), SAGITTA_SIGMA
+                cand, x, td=td, floor=floor(length), sagitta_m=s_ax, radius=radius,
+                radius_stderr=float(best.stderr.get("radius", math.inf)), z=SAGITTA_SIGMA
             ):
                 best = cand
-                bics["cylinder"] = _robust_bic(cand.model, x, n, w, sd, sn, td, ta)
+                bics["cylinder"] = _robust_bic(cand.model, x, n, w, **noise)
     if best.kind != "plane" and "plane" in allowed:
         s_c, chord = sagitta(best)
         radius = float(best.model.radius)
@@ -342,15 +345,15 @@ def select_model(
                 if "plane" in by_kind
                 else _plane_through(best, x, n)
             )
-            cand = _refit_as(best, start, x, n, w, td, ta, s_c, half)
+            cand = _refit_as(best, start, x, n, w, td=td, ta=ta, widen_d=s_c, widen_a=half)
             if cand is not None and _replacement_fits(
-                cand, x, td, floor(chord), s_c, radius,
-                float(best.stderr.get("radius", math.inf)), SAGITTA_SIGMA
+                cand, x, td=td, floor=floor(chord), sagitta_m=s_c, radius=radius,
+                radius_stderr=float(best.stderr.get("radius", math.inf)), z=SAGITTA_SIGMA
             ):
                 rejected = {"rejected_kind": best.kind, "rejected_radius": radius,
                             "rejected_sagitta": s_c, "floor": floor(chord)}
                 best = cand
-                bics["plane"] = _robust_bic(cand.model, x, n, w, sd, sn, td, ta)
+                bics["plane"] = _robust_bic(cand.model, x, n, w, **noise)
     if best.kind == "plane":
         if not rejected:
             curved = [f for f in fits if f.kind != "plane"]
