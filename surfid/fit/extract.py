@@ -27,10 +27,26 @@ from .surface import fit_surface, with_flatness
 __all__ = ["ExtractionNote", "extract_surfaces"]
 
 
+def _component_labels(tree, radius: float) -> NDArray[np.intp]:
+    """Connected-component label of each point of ``tree`` (a
+    :class:`scipy.spatial.cKDTree`) in its radius graph."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pairs = tree.query_pairs(radius, output_type="ndarray")
+    m = tree.n
+    graph = coo_matrix(
+        (np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(m, m)
+    )
+    _, labels = connected_components(graph, directed=False)
+    return labels
+
+
 def _largest_component(
-    points: NDArray[np.float64], radius: float, min_size: int | None = None
+    labels: NDArray[np.intp], min_size: int | None = None
 ) -> NDArray[np.intp]:
-    """Indices of the largest connected component of the radius graph.
+    """Indices of the largest connected component (``labels`` from
+    :func:`_component_labels`).
 
     With ``min_size``: of every component with at least that many points (the
     largest always). Probing paths are lines: the default radius (from the
@@ -38,17 +54,6 @@ def _largest_component(
     is a patch of the same surface worth keeping, while stray clusters of a
     few points that happen to lie on the model stay out.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(points)
-    pairs = tree.query_pairs(radius, output_type="ndarray")
-    m = points.shape[0]
-    graph = coo_matrix(
-        (np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(m, m)
-    )
-    _, labels = connected_components(graph, directed=False)
     counts = np.bincount(labels)
     if min_size is None:
         return np.flatnonzero(labels == int(np.argmax(counts)))
@@ -57,11 +62,10 @@ def _largest_component(
     return np.flatnonzero(big[labels])
 
 
-def _auto_radius(points: NDArray[np.float64]) -> float:
-    from scipy.spatial import cKDTree
-
-    k = min(7, points.shape[0])
-    dist, _ = cKDTree(points).query(points, k=k)
+def _auto_radius(tree) -> float:
+    """5 times the median distance of the points of ``tree`` to their 6th nearest."""
+    k = min(7, tree.n)
+    dist, _ = tree.query(tree.data, k=k)
     return 5.0 * float(np.median(dist[:, -1]))
 
 
@@ -166,6 +170,8 @@ def extract_surfaces(
     >>> [(f.kind, f.n_inliers) for f in fits]
     [('plane', 300), ('plane', 300)]
     """
+    from scipy.spatial import cKDTree
+
     x, n, w = check_inputs(points, normals, weights)
     td, ta = check_thresholds(distance_threshold, angle_threshold)
     _check_floor_args(flatness_tolerance, flatness_relative, max_radius)
@@ -215,8 +221,9 @@ def extract_surfaces(
                  f"fitted to them ({err})")
             break
         inl = np.flatnonzero(fit.inliers)
+        tree = cKDTree(xr[inl])  # one tree for the radius and the components
         radius = (
-            _auto_radius(xr[inl])
+            _auto_radius(tree)
             if connectivity_radius is None
             else float(connectivity_radius)
         )
@@ -227,10 +234,11 @@ def extract_surfaces(
         # with the automatic radius (from the spacing along the path) keep every
         # component of at least min_inliers: a raster's lines are patches of
         # one surface; an explicit radius keeps the largest component only
+        labels = _component_labels(tree, radius)
         part = inl[_largest_component(
-            xr[inl], radius, min_inliers if connectivity_radius is None else None)]
+            labels, min_inliers if connectivity_radius is None else None)]
         if part.size < min_inliers:
-            sizes = _component_sizes(xr[inl], radius)
+            sizes = np.sort(np.bincount(labels))[::-1]  # largest first
             shown = ", ".join(str(v) for v in sizes[:5])
             shown += ", ..." if sizes.size > 5 else ""
             stop(
@@ -278,18 +286,3 @@ def _widening(fit: SurfaceFit) -> tuple[float, float]:
     s = min(s, floor)
     half_chord = math.sqrt(max(s * (2.0 * r - s), 0.0))
     return s, math.asin(min(half_chord / r, 1.0))
-
-
-def _component_sizes(points: NDArray[np.float64], radius: float) -> NDArray[np.intp]:
-    """Sizes of the connected components of the radius graph, largest first."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(points).query_pairs(radius, output_type="ndarray")
-    m = points.shape[0]
-    graph = coo_matrix(
-        (np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(m, m)
-    )
-    _, labels = connected_components(graph, directed=False)
-    return np.sort(np.bincount(labels))[::-1]
