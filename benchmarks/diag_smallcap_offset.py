@@ -1,32 +1,31 @@
-"""Small caps: where the reported stderr comes from, and what the offset error really does.
+"""Small caps: where the reported covariance comes from, stage by stage.
 
-    .venv/bin/python benchmarks/diag_smallcap_offset.py [--kind sphere] [--seeds 4] [--seed0 0]
+    .venv/bin/python benchmarks/diag_smallcap_offset.py [--kind cylinder] [--seeds 20]
+        [--seed0 0] [--npz OUT.npz]
 
-For each session of ``benchmarks/bench_smallcap.py`` (same scenes, noise and
-seeds) the pipeline is run with hooks on
-:func:`surfid.fit.probing.inflate_for_correlation` and
-:func:`surfid.fit.probing.add_offset_covariance`, and per parameter printed:
+For each session of ``benchmarks/bench_smallcap.py`` (same scenes, noise,
+seeds and bound) the pipeline is run with hooks on
+:func:`surfid.fit.probing.inflate_for_correlation`,
+:func:`surfid.fit.probing.joint_offset_fit` and
+:func:`surfid.fit.probing.add_offset_covariance`, which record the
+covariance of the local parameters at each stage:
 
-- ``fit``: the fitter's stderr (independent samples);
-- ``tau``: after the autocorrelation inflation, with the integrated
-  autocorrelation times of the distance residuals and of the two tangential
-  components of the normal residuals (``tau_d``, ``tau_nx``, ``tau_ny``);
-- ``offset``: the part :func:`add_offset_covariance` adds (final minus
-  ``tau`` in quadrature);
-- ``err``: the estimation error against the simulator's truth;
-- ``by offset``: the error that the *realised* offset error of the session
-  causes: the estimated offset (free-air knots) minus the simulator's true
-  drift (``SimTruth.bias``) at each inlier's time, propagated to the local
-  parameters by one Gauss-Newton step of the fit's weighted least squares
-  (points moved by ``b_z / k`` along the spring, force normals turned by the
-  part of ``R b`` across them over ``|F|``, as
-  :func:`surfid.fit.probing.offset_covariance` models it), and split into the
-  knots' errors interpolated between the knots and the rest (the drift's
-  departure from the interpolation).
+- ``fit``: the fitter's (independent samples, the fit's noise levels);
+- ``tau``: after the autocorrelation inflation (the residuals' integrated
+  autocorrelation times, of the uncorrected fit);
+- ``joint``: the surface block of :func:`joint_offset_fit`'s joint
+  (surface + offset factors) covariance;
+- ``data``: the same least squares with the offset fixed at its estimate
+  (``joint`` minus the offset's part);
+- ``final``: what the pipeline reports.
 
-The realised offset error includes any constant the gravity compensation
-leaves in free air and in contact alike (it is not an error of the fit), so
-``by offset`` is an upper estimate of the offset's share across the cap axis.
+Printed per parameter over the seeds: the RMS stderr of each stage over the
+RMS Cramér–Rao bound, and the RMS of error / stderr of each stage (errors
+of the reported model against the simulator's truth; 0.7–1.4 is
+calibrated), and per seed whether the normals were flagged. Replaces the
+previous diagnostic of the knots-only offset model (the realised offset
+error propagated by one Gauss-Newton step), which the offset estimated with
+the surface superseded.
 """
 
 from __future__ import annotations
@@ -46,38 +45,17 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 import bench_smallcap as bench  # noqa: E402
 
 import surfid.fit.probing as probing  # noqa: E402
-from surfid.calibration import remove_bias_drift  # noqa: E402
-from surfid.contact import SegmentParams  # noqa: E402
-from surfid.fit.local import local_parameters, normal_equations, residuals  # noqa: E402
-from surfid.io import read_log  # noqa: E402
-from surfid.wrench.filtering import DEFAULT_CUTOFF_HZ  # noqa: E402
-from surfid.wrench.free_air import free_air_samples  # noqa: E402
+from surfid.fit.local import local_parameters  # noqa: E402
 
-
-def propagate(fit, x, n, w, f, rot, use_force, b, robot):
-    """Local-parameter change caused by an offset error b (m, 3) [N] in S at each sample."""
-    frame = np.asarray(fit.frame)
-    k, tip = robot.tool.spring_constant, robot.tool.tip_radius
-    eq = normal_equations(fit.model, frame, x, n, w)
-    h = eq.h_d / fit.sigma_d**2 + eq.h_n / fit.sigma_n**2
-
-    def grad(xx, nn):
-        e = normal_equations(fit.model, frame, xx, nn, w)
-        return e.g_d / fit.sigma_d**2 + e.g_n / fit.sigma_n**2
-
-    s = 1e-2  # finite-difference scale of the (linear) perturbation
-    ev = np.einsum("nij,nj->ni", rot, b)
-    dn = (ev - np.einsum("ij,ij->i", ev, n)[:, None] * n) / np.linalg.norm(f, axis=1)[:, None]
-    dn[~use_force] = 0.0
-    dp = rot[:, :, 2] * (b[:, 2] / k)[:, None] - tip * dn
-    return -np.linalg.solve(h, grad(x + s * dp, n + s * dn) - grad(x, n)) / s
+STAGES = ("fit", "tau", "joint", "data", "final")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--kind", default="sphere", choices=sorted(bench.SCENES))
-    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--kind", default="cylinder", choices=sorted(bench.SCENES))
+    ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--seed0", type=int, default=0)
+    ap.add_argument("--npz", type=Path, help="save every seed's covariances here")
     a = ap.parse_args(argv)
     robot = bench.load_robot("irb2000")
     scene = bench.scene_from_toml(bench.SCENES[a.kind], label=a.kind, robot=robot)
@@ -85,17 +63,34 @@ def main(argv=None) -> int:
     traj = bench.spiral_trajectory(robot)
     noise = bench.SensorNoise()
     cap: dict = {}
-    inflate, add_offset = probing.inflate_for_correlation, probing.add_offset_covariance
+    inflate, add_offset, joint_fit = (probing.inflate_for_correlation,
+                                      probing.add_offset_covariance, probing.joint_offset_fit)
 
     def hook_inflate(fit, *args, **kw):
-        cap["fit"], cap["inflate_args"] = fit, args
-        return inflate(fit, *args, **kw)
+        out = inflate(fit, *args, **kw)
+        cap.setdefault("fit", fit)
+        cap.setdefault("tau", out[0])
+        return out
+
+    def hook_joint(*args, **kw):
+        out = joint_fit(*args, **kw)
+        if cap.get("in_offset") and out is not None and out[3] is not None:
+            cap.setdefault("joint", out[3])
+            cap.setdefault("data", out[3] - out[1])
+        return out
 
     def hook_offset(fit, *args, **kw):
-        cap["tau_fit"], cap["offset_args"] = fit, args
-        return add_offset(fit, *args, **kw)
+        check = getattr(fit, "normals_check", None)
+        cap.setdefault("flagged", bool(check is not None and check.flagged))
+        cap["in_offset"] = True
+        try:
+            return add_offset(fit, *args, **kw)
+        finally:
+            cap["in_offset"] = False
 
-    probing.inflate_for_correlation, probing.add_offset_covariance = hook_inflate, hook_offset
+    probing.inflate_for_correlation = hook_inflate
+    probing.add_offset_covariance = hook_offset
+    probing.joint_offset_fit = hook_joint
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for seed in range(a.seed0, a.seed0 + a.seeds):
@@ -104,59 +99,52 @@ def main(argv=None) -> int:
             path = Path(d) / f"{a.kind}_{seed}.txt"
             bench.write_log(res.log, path, robot, format="exc")
             rep = bench.identify(path, robot=robot, kinds=[a.kind], seed=seed)
-            final = max((g for g in rep.fits if g.kind == a.kind), key=lambda g: g.n_inliers)
-            fit, tau_fit = cap["fit"], cap["tau_fit"]
-            points, normals, point_time, point_run, weights = cap["inflate_args"]
-            _, _, _, force_base, rot, use_force, *_ = cap["offset_args"]
+            fits = [g for g in rep.fits if g.kind == a.kind]
+            if not fits:
+                print(f"seed {seed}: no {a.kind} found", flush=True)
+                continue
+            final = max(fits, key=lambda g: g.n_inliers)
             frame = np.asarray(final.frame)
             err = local_parameters(final.model, frame) - local_parameters(true, frame)
-            inl = np.asarray(fit.inliers, bool)
-            order = np.lexsort((point_time[inl], point_run[inl]))
-            x, nn = points[inl][order], normals[inl][order]
-            dres, _ = residuals(fit.model, x, nn)
-            dn = nn - fit.model.normal_at(x)
-            fr = np.asarray(fit.frame)
-            taus = [probing.autocorrelation_time(v) for v in (dres, dn @ fr[:3, 0], dn @ fr[:3, 1])]
-            # the realised offset error at the inliers' times, and its knot part
-            log = read_log(path, robot=robot)
-            log = log[0] if isinstance(log, list) else log
-            free = free_air_samples(robot, log, DEFAULT_CUTOFF_HZ, SegmentParams())
-            corrected, bias = remove_bias_drift(robot, log, free_air=free)
-            lt = np.asarray(log.t)
-            off_err = (np.asarray(log.wrench)[:, :3] - np.asarray(corrected.wrench)[:, :3]
-                       - np.asarray(res.truth.bias)[:, :3])
-            ti = point_time[inl]
-            e = np.column_stack([np.interp(ti, lt, off_err[:, j]) for j in range(3)])
-            kt = np.asarray(bias.knot_times)
-            ke = off_err[np.searchsorted(lt, kt).clip(0, lt.size - 1)]
-            e_knots = np.column_stack([np.interp(np.clip(ti, kt[0], kt[-1]), kt, ke[:, j])
-                                       for j in range(3)])
-            # the reading carries truth - estimate = -off_err after the removal
-            args = (points[inl], normals[inl], weights[inl], force_base[inl], rot[inl],
-                    use_force[inl])
-            by_knots = propagate(fit, *args, -e_knots, robot)
-            by_rest = propagate(fit, *args, -(e - e_knots), robot)
-            se = {lab: np.sqrt(np.diag(np.asarray(g.covariance)))
-                  for lab, g in (("fit", fit), ("tau", tau_fit), ("final", final))}
-            rows.append((err, se, by_knots, by_rest))
-            print(f"seed {seed}: tau_d {taus[0]:.1f}, tau_nx {taus[1]:.1f}, tau_ny {taus[2]:.1f}; "
-                  f"knot errors RMS {np.sqrt(np.mean(ke ** 2, axis=0)).round(3)} N, offset error "
-                  f"about the knots' interpolation RMS "
-                  f"{np.sqrt(np.mean((e - e_knots) ** 2, axis=0)).round(3)} N", flush=True)
+            bound = bench.session_bound(robot, res, true, frame, noise)
+            covs = {"fit": np.asarray(cap["fit"].covariance),
+                    "tau": np.asarray(cap["tau"].covariance),
+                    "final": np.asarray(final.covariance)}
+            nk = err.size
+            for s in ("joint", "data"):
+                covs[s] = np.asarray(cap.get(s, np.full((nk, nk), np.nan)))
+            rows.append({"seed": seed, "err": err, "flagged": cap.get("flagged", False),
+                         "crlb": np.array([bound.stderr[nm] for nm in final.param_names]),
+                         **{f"cov_{s}": covs[s] for s in STAGES}})
+            se = {s: np.sqrt(np.diag(covs[s])) for s in STAGES}
+            print(f"seed {seed}{' (normals flagged)' if rows[-1]['flagged'] else ''}: "
+                  + ", ".join(f"{nm} z {err[j] / se['final'][j]:+.2f} "
+                              f"se/crlb tau {se['tau'][j] / rows[-1]['crlb'][j]:.2f} "
+                              f"joint {se['joint'][j] / rows[-1]['crlb'][j]:.2f} "
+                              f"final {se['final'][j] / rows[-1]['crlb'][j]:.2f}"
+                              for j, nm in enumerate(final.param_names)), flush=True)
+    if not rows:
+        return 1
     names = list(final.param_names)
-    rms = lambda v: np.sqrt(np.mean(np.square(v), axis=0))  # noqa: E731
-    err = rms([r[0] for r in rows])
-    se = {lab: rms([r[1][lab] for r in rows]) for lab in ("fit", "tau", "final")}
-    off = rms([np.sqrt(np.maximum(r[1]["final"] ** 2 - r[1]["tau"] ** 2, 0.0)) for r in rows])
-    knots, rest = rms([r[2] for r in rows]), rms([r[3] for r in rows])
-    print(f"\n{a.kind}, seeds {a.seed0}-{a.seed0 + a.seeds - 1}: RMS over the seeds")
-    print(f"  {'parameter':10s} {'fit':>8s} {'tau':>8s} {'offset':>8s} {'final':>8s} {'err':>8s} "
-          f"{'by knots':>9s} {'by rest':>8s}")
+    if a.npz:
+        np.savez(a.npz, names=np.array(names), **{
+            k: np.array([r[k] for r in rows]) for k in rows[0]})
+    err = np.array([r["err"] for r in rows])
+    crlb = np.sqrt(np.mean(np.array([r["crlb"] for r in rows]) ** 2, axis=0))
+    print(f"\n{a.kind}, {len(rows)} sessions (seeds {a.seed0}-{a.seed0 + a.seeds - 1}); "
+          f"normals flagged in {sum(r['flagged'] for r in rows)}")
+    print("  RMSE / CRLB: " + ", ".join(
+        f"{nm} {math.sqrt(np.mean(err[:, j] ** 2)) / crlb[j]:.2f}" for j, nm in enumerate(names)))
+    print(f"  {'parameter':10s} " + " ".join(f"{s + ' se/cb':>13s} {s + ' z':>8s}" for s in STAGES))
     for j, nm in enumerate(names):
-        sc = 180 / math.pi if nm.startswith("tilt") else 1e3
-        vals = (se["fit"][j], se["tau"][j], off[j], se["final"][j], err[j], knots[j], rest[j])
-        print(f"  {nm:10s} " + " ".join(f"{v * sc:8.3f}" for v in vals)
-              + ("°" if nm.startswith("tilt") else " mm"))
+        cells = []
+        for s in STAGES:
+            se = np.sqrt(np.array([r[f"cov_{s}"][j, j] for r in rows]))
+            ok = np.isfinite(se)
+            rse = math.sqrt(np.mean(se[ok] ** 2)) / crlb[j] if ok.any() else math.nan
+            rz = math.sqrt(np.mean((err[ok, j] / se[ok]) ** 2)) if ok.any() else math.nan
+            cells.append(f"{rse:13.2f} {rz:8.2f}")
+        print(f"  {nm:10s} " + " ".join(cells))
     return 0
 
 

@@ -233,19 +233,28 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
     h_th = 1e-6
     prior = np.zeros(k_th + k_z)
     prior[k_th:] = 1.0
+    # the weights are precision weights (a residual of weight w has the
+    # variance s² / w): the noise level at unit weight is the mean of w r²
+    # over the samples, not over the weights' sum (which would count a
+    # sample of weight 0.75 as three quarters of a sample and widen every
+    # variance by the mean weight's inverse)
+    n_eff = float(w.size)
+    w_mean = float(np.sum(w)) / max(n_eff, 1.0)
     try:
         for _outer in range(2):
             # noise levels and correlation times of the residuals corrected for
-            # the offset estimated so far (first: the fit's own)
+            # the offset estimated so far (first: the fit's own, whose noise
+            # levels are means over the weights' sum)
             m = model_from_local(kind, theta, frame)
             xx, nn = corrected(z)
             if _outer == 0:
-                s_d, s_n = float(sigma_d), float(sigma_n)
+                s_d = float(sigma_d) * math.sqrt(w_mean)
+                s_n = float(sigma_n) * math.sqrt(w_mean)
             else:
                 d, _ = residuals(m, xx, nn)
                 rn = nn - m.normal_at(xx)
-                s_d = math.sqrt(float(np.sum(w * d * d) / np.sum(w)))
-                s_n = math.sqrt(float(np.sum(w * np.sum(rn * rn, axis=1)) / (2 * np.sum(w))))
+                s_d = math.sqrt(float(np.sum(w * d * d)) / n_eff)
+                s_n = math.sqrt(float(np.sum(w * np.sum(rn * rn, axis=1))) / (2.0 * n_eff))
             tau_d, tau_n = _tau_by_type(m, frame, xx, nn, terms[:, 0], terms[:, 1])
             sd, sn = s_d * math.sqrt(tau_d), s_n * math.sqrt(tau_n)
             if not (sd > 0 and sn > 0 and math.isfinite(sd) and math.isfinite(sn)):
@@ -323,10 +332,13 @@ def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_fo
             model = model_from_local(fit.kind, theta, np.asarray(fit.frame))
         except ValueError:
             return fit
-        # the fit's own covariance (inflated for the correlation) and the offset's
-        # remaining part: what fit.covariance - inflated says is the offset's
-        # (surfid.pipeline._recheck_normals)
-        cov = np.asarray(fit.covariance) + cov_sys
+        # the joint covariance's surface block: the points' and normals' noise at
+        # the levels and correlation times of the residuals corrected for the
+        # estimated offset, and the offset's remaining error. fit.covariance +
+        # cov_sys would count the offset twice (its slow error, left in the
+        # fit's residuals, lengthened their correlation times and raised the
+        # normals' noise level there) and take the weights as frequencies
+        cov = np.asarray(cov)
         stderr = {name: float(math.sqrt(max(cov[j, j], 0.0)))
                   for j, name in enumerate(fit.param_names)}
         return dataclasses.replace(fit, model=model, covariance=cov, stderr=stderr)
