@@ -23,9 +23,10 @@ the surfaces :func:`surfid.fit.extract_surfaces` found:
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import math
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -160,9 +161,30 @@ def _tau_by_type(model, frame, x, n, t, r):
             max(autocorrelation_time(dn @ fr[:3, 0]), autocorrelation_time(dn @ fr[:3, 1])))
 
 
+_JOINT_CACHE: dict[bytes, Any] = {}
+_JOINT_CACHE_SIZE = 8
+
+
+def _joint_key(model, frame, sigma_d, sigma_n, arrays, robot, steps) -> bytes:
+    """Digest of a :func:`joint_offset_fit` call's inputs (equal inputs, equal digest)."""
+    h = hashlib.blake2b(digest_size=20)
+    h.update(repr((model.kind, float(sigma_d), float(sigma_n), int(steps),
+                   float(robot.tool.spring_constant), float(robot.tool.tip_radius))).encode())
+    from surfid.fit.local import local_parameters
+
+    for a in (local_parameters(model, frame), frame, *arrays):
+        a = np.ascontiguousarray(a)
+        h.update(repr((a.dtype.str, a.shape)).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
 def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force, terms, robot,
                      steps: int = OFFSET_GN_STEPS):
     """The surface and the sensor offset's remaining error, estimated together.
+
+    A call with the same inputs as one of the last few returns that call's
+    result (the floor test and the offset covariance ask for the same fit).
 
     ``terms`` are :func:`surfid.wrench.bias.offset_factors` rows: the
     error of the offset removed at sample i is ``F_i z`` per force axis of
@@ -194,6 +216,22 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
     normals, a bending tool), the fit's own parameters, the prior's
     propagation to them (the offset not estimated), zero and None.
     """
+    arrays = (x, n, w, f, rot, use_force, terms)
+    key = _joint_key(model, frame, sigma_d, sigma_n, arrays, robot, steps)
+    if key not in _JOINT_CACHE:
+        if len(_JOINT_CACHE) >= _JOINT_CACHE_SIZE:
+            _JOINT_CACHE.pop(next(iter(_JOINT_CACHE)))
+        out = _joint_offset_fit(model, frame, sigma_d, sigma_n, *arrays, robot, steps)
+        if out is not None:  # shared between callers: read-only
+            for a in out:
+                if isinstance(a, np.ndarray):
+                    a.setflags(write=False)
+        _JOINT_CACHE[key] = out
+    return _JOINT_CACHE[key]
+
+
+def _joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force, terms, robot,
+                      steps):
     from surfid.fit.local import local_parameters, model_from_local, residuals
 
     frame = np.asarray(frame)
@@ -211,17 +249,25 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
                     cols.append((r, c, j))
     w = np.asarray(w, float)
     sw = np.sqrt(w)
+    # each offset column's factor at every sample (zero outside its run), once
+    fac = np.zeros((len(cols), x.shape[0]))
+    for b, (r, c, j) in enumerate(cols):
+        sel = terms[:, 1] == r
+        fac[b, sel] = terms[sel, FACTOR_COLUMNS + c * rank + j]
+    axis_of = np.array([c for _, c, _ in cols], dtype=np.int64)
+
+    def offset_error(z):
+        e_s = np.zeros((x.shape[0], 3))
+        for c in range(3):
+            sel = (axis_of == c) & (z != 0.0)
+            if np.any(sel):
+                e_s[:, c] = np.einsum("b,bn->n", z[sel], fac[sel])
+        return e_s
 
     def corrected(z):
-        e_s = np.zeros((x.shape[0], 3))
-        for (r, c, j), zz in zip(cols, z, strict=True):
-            if zz != 0.0:
-                e_s[:, c] += (np.where(terms[:, 1] == r, terms[:, FACTOR_COLUMNS + c * rank + j],
-                                       0.0) * zz)
-        return _offset_perturbation(e_s, x, n, f, rot, use_force, robot)
+        return _offset_perturbation(offset_error(z), x, n, f, rot, use_force, robot)
 
-    def resid(theta, z, sd, sn):
-        xx, nn = corrected(z)
+    def resid_at(theta, xx, nn, sd, sn):
         m = model_from_local(kind, theta, frame)
         d, _ = residuals(m, xx, nn)
         rn = nn - m.normal_at(xx)
@@ -260,22 +306,28 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
             if not (sd > 0 and sn > 0 and math.isfinite(sd) and math.isfinite(sn)):
                 return None
             for _ in range(max(int(steps), 1)):
-                r0 = resid(theta, z, sd, sn)
+                e_s = offset_error(z)
+                xx, nn = _offset_perturbation(e_s, x, n, f, rot, use_force, robot)
+                r0 = resid_at(theta, xx, nn, sd, sn)
                 jac = np.empty((r0.size, k_th + k_z))
                 for a in range(k_th):
                     th = theta.copy()
                     th[a] += h_th
-                    jac[:, a] = (resid(th, z, sd, sn) - r0) / h_th
+                    jac[:, a] = (resid_at(th, xx, nn, sd, sn) - r0) / h_th
                 for b in range(k_z):
-                    zz = z.copy()
-                    zz[b] += 1.0  # linear in z (up to the normals' renormalisation)
-                    jac[:, k_th + b] = resid(theta, zz, sd, sn) - r0
-                h = jac.T @ jac + np.diag(prior)
-                g = jac.T @ r0 + prior * np.concatenate([np.zeros(k_th), z])
+                    # z_b + 1: linear in z (up to the normals' renormalisation)
+                    e_b = e_s.copy()
+                    e_b[:, axis_of[b]] += fac[b]
+                    xb, nb = _offset_perturbation(e_b, x, n, f, rot, use_force, robot)
+                    jac[:, k_th + b] = resid_at(theta, xb, nb, sd, sn) - r0
+                # sums in a fixed order (np.einsum, not BLAS): the same result
+                # whatever the number of BLAS threads
+                h = np.einsum("ia,ib->ab", jac, jac) + np.diag(prior)
+                g = np.einsum("ia,i->a", jac, r0) + prior * np.concatenate([np.zeros(k_th), z])
                 delta = -np.linalg.solve(h, g)
                 theta, z = theta + delta[:k_th], z + delta[k_th:]
         cov_joint = np.linalg.inv(h)[:k_th, :k_th]
-        cov_data = np.linalg.inv(jac[:, :k_th].T @ jac[:, :k_th])
+        cov_data = np.linalg.inv(np.einsum("ia,ib->ab", jac[:, :k_th], jac[:, :k_th]))
     except (np.linalg.LinAlgError, ValueError, FitError):
         return None
     cov_joint = 0.5 * (cov_joint + cov_joint.T)
@@ -284,7 +336,7 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
         # else turns the normals (friction left in them, a bending tool); the
         # offset is not estimated from them, its prior only propagated
         jt = jac[:, :k_th]
-        sens = -cov_data @ (jt.T @ jac[:, k_th:])
+        sens = -cov_data @ np.einsum("ia,ib->ab", jt, jac[:, k_th:])
         theta0 = local_parameters(model, frame)
         cov_off = sens @ sens.T
         return theta0, 0.5 * (cov_off + cov_off.T), np.zeros(k_z), None
