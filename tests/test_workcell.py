@@ -164,7 +164,8 @@ def test_load_nominal_accepts_truth_json(tmp_path):
 
 
 @pytest.mark.parametrize("text, match", [
-    ('[[surface]]\nkind = "torus"\n', r"surface\[0\]\.kind: expected 'plane', 'cylinder' or 'sphere'"),
+    ('[[surface]]\nkind = "torus"\n',
+     r"surface\[0\]\.kind: expected 'plane', 'cylinder' or 'sphere'"),
     ('[[surface]]\nkind = "plane"\npoint_mm = [0, 0, 0]\n', r"surface\[0\]\.normal: missing"),
     ('[[surface]]\nkind = "sphere"\ncenter_mm = [0, 0]\nradius_mm = 3\n',
      r"surface\[0\]\.center_mm: expected 3 finite numbers"),
@@ -249,7 +250,8 @@ def test_rapid_wobjdata_and_loaddata(frames, robot):
     assert text.startswith("MODULE Cell\n") and text.rstrip().endswith("ENDMODULE")
     num = r"(-?[0-9.]+)"
     pat = re.compile(r'PERS wobjdata (\w+) := \[FALSE, TRUE, "", \[\[' + ", ".join([num] * 3)
-                     + r"\], \[" + ", ".join([num] * 4) + r"\]\], \[\[0, 0, 0\], \[1, 0, 0, 0\]\]\];")
+                     + r"\], \[" + ", ".join([num] * 4)
+                     + r"\]\], \[\[0, 0, 0\], \[1, 0, 0, 0\]\]\];")
     found = pat.findall(text)
     assert [f[0] for f in found] == ["wobj_white_board", "wobj_ball"]
     for f, frame in zip(found, frames, strict=True):
@@ -341,7 +343,8 @@ def test_workcell_from_report_json(fitted_report_path, tmp_path, runner):
     data = json.loads(res.output)
     report = json.loads(fitted_report_path.read_text())
     assert len(data["frames"]) == len(report["surfaces"])
-    np.testing.assert_allclose(data["frames"][0]["matrix"], report["surfaces"][0]["frame"]["matrix"])
+    np.testing.assert_allclose(data["frames"][0]["matrix"],
+                               report["surfaces"][0]["frame"]["matrix"])
 
 
 @pytest.fixture

@@ -1,11 +1,11 @@
 """Hashes and atomic file operations of the batch engine.
 
 The primitives live in :mod:`surfid._files` (one module for every command);
-this module re-exports them under the batch's names. Files are written to a temporary name in their folder and renamed into
-place; folders are built under a temporary name and swapped in
-(:func:`swap_dir`). :func:`clean_stale` removes what an interrupted batch
-left behind. Temporary names start with ``.tmp-``, folders set aside for
-removal with ``.trash-``.
+this module re-exports them under the batch's names. Files are written to a
+temporary name in their folder and renamed into place; folders are built
+under a temporary name and swapped in (:func:`swap_dir`). :func:`clean_stale`
+removes what an interrupted batch left behind. Temporary names start with
+``.tmp-``, folders set aside for removal with ``.trash-``.
 """
 
 from __future__ import annotations

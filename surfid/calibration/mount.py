@@ -30,7 +30,7 @@ from surfid.errors import CalibrationError
 from surfid.robot.model import RobotModel
 from surfid.wrench.gravity import gravity_in_sensor
 
-MOUNT_PARAMETERS = tuple(f"A_{r}{c}" for r in "xyz" for c in "xyz") + ("f0_x", "f0_y", "f0_z")
+MOUNT_PARAMETERS = (*(f"A_{r}{c}" for r in "xyz" for c in "xyz"), "f0_x", "f0_y", "f0_z")
 """Unknowns of :func:`fit_mount`: ``f = A g_S + f0``, A [kg] (row: force axis,
 column: gravity axis in nominal S), f0 [N]."""
 

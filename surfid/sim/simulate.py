@@ -538,10 +538,10 @@ def simulate_probing(
                        o[2] + (length - c) * zs[2])
                 if contacts:
                     dom = max(contacts, key=lambda x: x.normal_force)
-                    rec_truth.append((1.0, dom.surface, len(contacts)) + dom.point + dom.normal
-                                     + (dom.normal_force,) + dom.friction + (c,) + tip)
+                    rec_truth.append((1.0, dom.surface, len(contacts), *dom.point, *dom.normal,
+                                      dom.normal_force, *dom.friction, c, *tip))
                 else:
-                    rec_truth.append((0.0, -1, 0) + nan3 + nan3 + (0.0, 0.0, 0.0, 0.0, c) + tip)
+                    rec_truth.append((0.0, -1, 0, *nan3, *nan3, 0.0, 0.0, 0.0, 0.0, c, *tip))
                 rec_cw.append(cw)
                 q_sent = list(ctrl.step(k * h, out, (xs[2], ys[2], zs[2])))
                 rec_qref.append(tuple(q_sent))

@@ -132,7 +132,7 @@ def test_invalid_samples_are_left_alone(rng):
 
 def test_errors(rng):
     log, _in_contact = probing_log(rng, duration=20.0)
-    with pytest.raises(CalibrationError, match="no free-air stretch of at least 0.5 s"):
+    with pytest.raises(CalibrationError, match=r"no free-air stretch of at least 0\.5 s"):
         estimate_bias_drift(ROBOT, log.t, log.q, log.wrench, free_air=np.zeros(log.n, bool))
     with pytest.raises(ValueError, match="method: expected 'smooth', 'pchip' or 'linear'"):
         estimate_bias_drift(ROBOT, log.t, log.q, log.wrench, method="cubic")

@@ -222,7 +222,7 @@ def test_variable_gain_and_search_speed(robot):
     x, y, z, _ = arm.sensor_pose(THESIS_START)
     # what the zeroed sensor reads in free air: the payload's weight minus the reset
     g = ctrl._gravity_force(x[2], y[2], z[2])
-    reading = tuple(np.array(g + (0, 0, 0)) - np.array(ctrl.reset_g + (0, 0, 0)))
+    reading = tuple(np.array((*g, 0, 0, 0)) - np.array((*ctrl.reset_g, 0, 0, 0)))
     for k in range(200):
         ctrl.step(k * ctrl.h, reading, (x[2], y[2], z[2]))
     moved = (np.asarray(ctrl.pos) - p0) @ np.asarray(z)

@@ -115,7 +115,7 @@ def _short(robot, seed, noise=None):
     start = forward_kinematics(robot, np.radians([0, 0, 0, 90, 90, 0]), "tcp")[:3, 3]
     n = -np.array([0.2, 1.0, 0.1]) / np.linalg.norm([0.2, 1.0, 0.1])
     scene = Scene(name="board", surfaces=(SceneSurface(
-        name="board", primitive=Plane.from_point_normal(start + [0, 0.005, 0], n)),))
+        name="board", primitive=Plane.from_point_normal(start + np.array([0, 0.005, 0]), n)),))
     return simulate_probing(robot, scene, hold_trajectory(robot, duration=6.0), rng=seed,
                             noise=noise, duration=8.0)
 
@@ -214,7 +214,7 @@ def test_limit_events_become_notes(robot):
     start = forward_kinematics(robot, np.radians([0, 0, 0, 90, 90, 0]), "tcp")[:3, 3]
     n = np.array([np.sin(np.radians(30)), -np.cos(np.radians(30)), 0.0])
     scene = Scene(name="yaw", surfaces=(SceneSurface(
-        name="b", primitive=Plane.from_point_normal(start + [0, 0.004, 0], n)),))
+        name="b", primitive=Plane.from_point_normal(start + np.array([0, 0.004, 0]), n)),))
     res = simulate_probing(robot, scene, hold_trajectory(robot, duration=12.0), rng=1)
     assert any(e.reason == "position" and "q5" in e.detail for e in res.truth.events)
     (note,) = [x for x in res.log.notes if "joint limit" in x.message]
