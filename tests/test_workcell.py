@@ -154,6 +154,37 @@ def test_load_nominal_accepts_simulator_scenes(robot, tmp_path):
     assert plane.offset == pytest.approx(want.offset)
 
 
+
+def test_scene_files_are_read_by_the_cell_stage_without_the_simulator(tmp_path):
+    """Nominals from scene files need nothing of surfid.sim; the simulator shares the reader."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "from surfid.cell.nominal import load_nominal\n"
+            "noms = load_nominal('multi')\n"
+            "assert [n.name for n in noms] == ['upper_face', 'lower_face', 'post'], noms\n"
+            "assert not [m for m in sys.modules if m.startswith('surfid.sim')]\n")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+    from surfid.cell import scene_file
+    from surfid.sim import scene
+
+    assert scene.SceneFileError is scene_file.SceneFileError
+    assert scene.bundled_scenes is scene_file.bundled_scenes
+    sim_scene = scene.load_scene("multi")
+    layout = scene_file.load_layout("multi")
+    assert isinstance(sim_scene, scene.Scene) and type(layout) is scene_file.SceneLayout
+    assert all(isinstance(s, scene.SceneSurface) for s in sim_scene.surfaces)
+    assert json.dumps(layout.to_dict()) == json.dumps(sim_scene.to_dict())
+    # a bad scene file is a bad nominal file, with the scene reader's message
+    bad = tmp_path / "bad.toml"
+    bad.write_text("format_version = 1\n[[surface]]\nkind = 'sphere'\ncenter_mm = [0, 0, 0]\n"
+                   "radius_mm = 5\nfriction = 'x'\n", encoding="utf-8")
+    with pytest.raises(NominalError, match=r"bad\.toml: surface\[0\]\.friction: expected a number"):
+        load_nominal(bad)
+
+
 def test_load_nominal_accepts_truth_json(tmp_path):
     truth = {"format": "surfid-sim-truth", "scene": {"name": "s", "surfaces": [
         {"name": "ball", "primitive": {"kind": "sphere", "center": [1, 2, 3], "radius": 0.2}}]}}
