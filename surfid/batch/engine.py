@@ -12,38 +12,28 @@ and the summary. See ``docs/batch.md``.
 from __future__ import annotations
 
 import contextlib
-import csv
 import functools
-import io
-import json
 import os
 import secrets
 import sys
 import threading
 import time
-import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from surfid import __version__
-from surfid.batch.files import (
-    TMP_PREFIX,
-    atomic_write_bytes,
-    clean_stale,
-    file_sha256,
-    json_bytes,
-    remove_dir,
-)
+from surfid.batch.failures import FAILURE_COLUMNS as FAILURE_COLUMNS
+from surfid.batch.failures import _known_failures, _write_failure_logs
+from surfid.batch.files import atomic_write_bytes, clean_stale, remove_dir
+from surfid.batch.guard import TIMEOUT_EXIT_STATUS as TIMEOUT_EXIT_STATUS
+from surfid.batch.guard import _crash_result, run_guarded
 from surfid.batch.pipeline_file import Pipeline, load_pipeline
 from surfid.batch.session import (
-    KnownFailure,
     SessionResult,
     SessionTask,
     Status,
     _load_robot,
-    _one_line,
     discover_sessions,
     is_batch_outdir,
     run_session,
@@ -212,109 +202,6 @@ def _import_summary_libraries() -> None:
         import pyarrow.parquet  # noqa: F401
 
 
-TIMEOUT_EXIT_STATUS = 75
-"""Exit status of a worker process stopped by the session timeout."""
-
-
-def _timeout_marker(task: SessionTask) -> Path:
-    """Where a worker records that it stopped ``task`` (removed by :func:`clean_stale`)."""
-    return Path(task.outdir) / f"{TMP_PREFIX}timeout-{task.session_id}"
-
-
-def _timed_out_result(task: SessionTask, timeout: float) -> SessionResult:
-    sha = ""
-    with contextlib.suppress(Exception):
-        sha = file_sha256(task.input_path)
-    msg = (
-        f"{task.input_path}: timed out after {timeout:g} s and was stopped "
-        "([batch] session_timeout_s of the pipeline)"
-    )
-    return SessionResult(
-        session_id=task.session_id,
-        key=task.key,
-        input_path=task.input_path,
-        status="failed",
-        error=msg,
-        traceback=msg + "\n",
-        input_sha256=sha,
-        timed_out=True,
-        seconds=timeout,
-    )
-
-
-def _recorded_timeout(task: SessionTask) -> float | None:
-    """The timeout after which a worker stopped ``task`` in this batch, if it did."""
-    try:
-        rec = json.loads(_timeout_marker(task).read_bytes())
-        if rec.get("session") == task.session_id:
-            return float(rec["timeout_s"])
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        pass
-    return None
-
-
-def _expire(marker: Path, session: str, timeout: float) -> None:
-    """Record the timeout and end the worker process (a thread cannot be stopped)."""
-    try:
-        atomic_write_bytes(marker, json_bytes({"session": session, "timeout_s": timeout}))
-    finally:
-        os._exit(TIMEOUT_EXIT_STATUS)
-
-
-def run_guarded(
-    task: SessionTask,
-    *,
-    function: Callable[[SessionTask], SessionResult] = run_session,
-    timeout: float | None = None,
-) -> SessionResult:
-    """``function(task)`` on a worker, stopped after ``timeout`` seconds.
-
-    Python cannot stop a running thread, so a session that overruns ends its
-    worker process (the nanny starts a new one) after writing a marker in
-    OUTDIR; the scheduler retries the task, and the retry, finding the marker,
-    returns the timed-out result at once. ``timeout`` None or 0: no limit.
-    """
-    if not timeout:
-        return function(task)
-    recorded = _recorded_timeout(task)
-    if recorded is not None:
-        return _timed_out_result(task, recorded)
-    timer = threading.Timer(
-        timeout, _expire, args=(_timeout_marker(task), task.session_id, timeout)
-    )
-    timer.daemon = True
-    timer.start()
-    try:
-        return function(task)
-    finally:
-        timer.cancel()
-
-
-def _crash_result(task: SessionTask, err: BaseException) -> SessionResult:
-    from distributed import KilledWorker
-
-    recorded = _recorded_timeout(task)
-    if recorded is not None:
-        return _timed_out_result(task, recorded)
-    if isinstance(err, KilledWorker):
-        msg = (
-            f"{task.input_path}: the worker process died while processing this file "
-            "(a crash in native code, os._exit or out of memory)"
-        )
-        tb = msg + "\n"
-    else:
-        msg = f"{task.input_path}: {_one_line(err)}"
-        tb = "".join(traceback.format_exception(err))
-    return SessionResult(
-        session_id=task.session_id,
-        key=task.key,
-        input_path=task.input_path,
-        status="failed",
-        error=msg,
-        traceback=tb,
-    )
-
-
 def execute(
     client: Any,
     tasks: Sequence[SessionTask],
@@ -360,122 +247,6 @@ def execute(
         if on_result is not None:
             on_result(res)
     return sorted(results, key=lambda r: r.session_id)
-
-
-FAILURE_COLUMNS = (
-    "session",
-    "input",
-    "error",
-    "log",
-    "kind",
-    "input_sha256",
-    "pipeline_sha256",
-    "robot_sha256",
-    "surfid_version",
-    "timeout_s",
-)
-"""Columns of ``failures.csv``; ``kind`` is ``error`` (an exception, reproducible),
-``timeout`` (stopped after ``timeout_s``; not rerun while the input and the timeout
-are unchanged) or ``crash`` (the worker died; retried on the next run)."""
-
-
-def _log_text(r: SessionResult) -> str:
-    head = f"session: {r.session_id}\ninput: {r.input_path}\nerror: {r.error}"
-    return f"{head}\n\n{r.traceback}"
-
-
-def _failure_kind(r: SessionResult) -> str:
-    if r.timed_out:
-        return "timeout"
-    return "error" if r.input_sha256 else "crash"
-
-
-def _write_failure_logs(
-    outdir: Path,
-    tasks: Sequence[SessionTask],
-    results: Sequence[SessionResult],
-    timeout: float | None = None,
-) -> None:
-    logs = outdir / "logs"
-    logs.mkdir(exist_ok=True)
-    failed = {r.session_id: r for r in results if r.status == "failed"}
-    by_id = {t.session_id: t for t in tasks}
-    for p in logs.iterdir():
-        if p.suffix == ".log" and p.stem not in failed:
-            p.unlink(missing_ok=True)
-    for sid, r in failed.items():
-        atomic_write_bytes(logs / f"{sid}.log", _log_text(r).encode("utf-8"))
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(FAILURE_COLUMNS)
-    for sid, r in failed.items():
-        t = by_id[sid]
-        kind = _failure_kind(r)
-        w.writerow(
-            [
-                sid,
-                r.key,
-                r.error,
-                f"logs/{sid}.log",
-                kind,
-                r.input_sha256,
-                t.pipeline_sha256,
-                t.robot_sha256,
-                __version__,
-                f"{timeout:g}" if timeout else "",
-            ]
-        )
-    atomic_write_bytes(outdir / "failures.csv", buf.getvalue().encode("utf-8"))
-
-
-def _known_failures(
-    outdir: Path, tasks: Sequence[SessionTask], timeout: float | None = None
-) -> list[SessionTask]:
-    """``tasks`` with the failures of the previous run attached (same settings only;
-    a timeout only while the timeout is unchanged)."""
-    import dataclasses
-
-    try:
-        with open(outdir / "failures.csv", newline="", encoding="utf-8") as f:
-            rows = {r.get("session", ""): r for r in csv.DictReader(f)}
-    except (OSError, csv.Error, UnicodeDecodeError):
-        return list(tasks)
-    out = []
-    for t in tasks:
-        r = rows.get(t.session_id)
-        if (
-            r
-            and (
-                r.get("kind") == "error"
-                or (
-                    r.get("kind") == "timeout"
-                    and r.get("timeout_s") == (f"{timeout:g}" if timeout else "")
-                )
-            )
-            and r.get("input_sha256")
-            and r.get("pipeline_sha256") == t.pipeline_sha256
-            and r.get("robot_sha256") == t.robot_sha256
-            and r.get("surfid_version") == __version__
-        ):
-            try:
-                text = (outdir / "logs" / f"{t.session_id}.log").read_text(
-                    encoding="utf-8"
-                )
-            except (OSError, UnicodeDecodeError):
-                text = ""
-            head, sep, tb = text.partition("\n\n")
-            if sep and f"\nerror: {r['error']}" in head:
-                t = dataclasses.replace(
-                    t,
-                    known_failure=KnownFailure(
-                        input_sha256=r["input_sha256"],
-                        error=r["error"],
-                        traceback=tb,
-                        timed_out=r.get("kind") == "timeout",
-                    ),
-                )
-        out.append(t)
-    return out
 
 
 def run_batch(

@@ -18,13 +18,8 @@ response to the held reference.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from types import MappingProxyType
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,313 +28,17 @@ from surfid.io.records import Note, ProbeLog
 from surfid.robot.model import Payload, RobotModel
 from surfid.sim.controller import ControllerParams, ForceController, LimitEvent, ScalarArm
 from surfid.sim.physics import ContactModel, PhysicsParams, resultant
+from surfid.sim.resolution import LogResolution, _decimals, _quantize_log, quantize_wrench
+from surfid.sim.resolution import quantize_joints as quantize_joints
 from surfid.sim.scene import Scene
 from surfid.sim.sensor import NoiseStream, SensorModel, SensorNoise
 from surfid.sim.trajectory import Trajectory
+from surfid.sim.truth import STARTED, ContactInterval, SimResult, SimTruth, write_json_atomic
+from surfid.sim.truth import TRUTH_FORMAT as TRUTH_FORMAT
+from surfid.sim.truth import TRUTH_VERSION as TRUTH_VERSION
 
-STARTED = "2000-10-03T10:15:00"
-"""Start time written into simulated logs (fixed: logs must be reproducible)."""
-
-TRUTH_FORMAT = "surfid-sim-truth"
-TRUTH_VERSION = 1
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class LogResolution:
-    """Resolution of the logged values, in the lab files' units.
-
-    The lab's loggers print a fixed number of decimals (``lab-logs.md``:
-    ``141.3717`` motor rad, ``-0.012`` N); the simulator rounds what it logs
-    to the same steps, so written files look like (and are as large as) the
-    lab's. The rounded values are chosen so that the writers' conversions
-    (motor radians, raw axes, N·dm) give back exactly the rounded decimals.
-    The controller and the truth use the unrounded values.
-
-    Attributes
-    ----------
-    time : float
-        [s].
-    motor : float
-        Joint positions and references [motor rad].
-    motor_velocity : float
-        [motor rad/s].
-    torque : float
-        Motor torques [N·m].
-    force : float
-        Raw forces [N].
-    moment : float
-        Raw moments [raw torque unit, N·dm for the JR3].
-    """
-
-    time: float = 1e-6
-    motor: float = 1e-4
-    motor_velocity: float = 1e-4
-    torque: float = 1e-4
-    force: float = 1e-3
-    moment: float = 1e-3
-
-    def to_dict(self) -> dict[str, float]:
-        """JSON-ready."""
-        return {name: getattr(self, name) for name in self.__slots__}
-
-
-def _decimals(step: float) -> int:
-    return max(0, int(round(-math.log10(step))))
-
-
-def _snap(target: NDArray, forward, guess: NDArray, slope: NDArray) -> NDArray:
-    """SI values ``x`` near ``guess`` with ``forward(x) == target`` exactly.
-
-    ``slope`` (k,) is d forward_j / d x_j (``forward`` is nearly diagonal).
-    A few Newton steps on all columns, then one-ulp nudges; values that
-    cannot be matched exactly keep the nearest found (a few more digits in the
-    file, nothing else).
-    """
-    x = guess.copy()
-    for it in range(10):
-        out = forward(x)
-        bad = out != target
-        if not bad.any():
-            break
-        rows, cols = np.nonzero(bad)
-        if it < 5:
-            x[rows, cols] += (target[rows, cols] - out[rows, cols]) / slope[cols]
-        else:
-            up = (out[rows, cols] < target[rows, cols]) == (slope[cols] > 0)
-            x[rows, cols] = np.where(up, np.nextafter(x[rows, cols], np.inf),
-                                     np.nextafter(x[rows, cols], -np.inf))
-    return x
-
-
-def quantize_joints(robot: RobotModel, q: NDArray, step: float) -> NDArray:
-    """Joint values [rad] whose motor angles are exact multiples of ``step``."""
-    from surfid.robot import joints_from_motors, motors_from_joints
-
-    d = _decimals(step)
-    target = np.round(motors_from_joints(robot, q), d)
-
-    def fwd(x):
-        return motors_from_joints(robot, x)
-
-    return _snap(target, fwd, joints_from_motors(robot, target),
-                 np.diag(robot.drive.motor_from_joint))
-
-
-def quantize_wrench(robot: RobotModel, wrench: NDArray, force_step: float,
-                    moment_step: float) -> NDArray:
-    """Wrench in S [N, N·m] whose raw values are exact multiples of the steps."""
-    signs = robot.sensor.raw_signs
-    raw = wrench / signs
-    target = np.concatenate([np.round(raw[:, :3], _decimals(force_step)),
-                             np.round(raw[:, 3:], _decimals(moment_step))], axis=1) + 0.0
-    return _snap(target, lambda v: v / signs, target * signs, 1.0 / signs)
-
-
-def _quantize_log(robot: RobotModel, res: LogResolution, t, q, q_ref, qd, tau, wrench):
-    t = np.round(t, _decimals(res.time))
-    q = quantize_joints(robot, q, res.motor)
-    q_ref = quantize_joints(robot, q_ref, res.motor)
-    qd = quantize_joints(robot, qd, res.motor_velocity)
-    tau = np.round(tau, _decimals(res.torque)) + 0.0
-    wrench = quantize_wrench(robot, wrench, res.force, res.moment)
-    return t, q, q_ref, qd, tau, wrench
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class ContactInterval:
-    """A stretch of time with the ball touching the scene.
-
-    Attributes
-    ----------
-    t_start, t_stop : float
-        First and last sensor sample in contact [s].
-    surfaces : tuple of int
-        Indices of the surfaces touched during the interval.
-    """
-
-    t_start: float
-    t_stop: float
-    surfaces: tuple[int, ...]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready."""
-        return {"t_start": self.t_start, "t_stop": self.t_stop, "surfaces": list(self.surfaces)}
-
-
-def _ro(a: NDArray) -> NDArray:
-    a = np.ascontiguousarray(a)
-    a.setflags(write=False)
-    return a
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class SimTruth:
-    """Ground truth of a simulated session, per log sample (n) and overall.
-
-    Attributes
-    ----------
-    t : ndarray, shape (n,)
-        Log time stamps [s].
-    in_contact : ndarray of bool, shape (n,)
-    surface : ndarray of int, shape (n,)
-        Index of the surface with the largest normal force (-1: none).
-    point : ndarray, shape (n, 3)
-        Closest point of the true surface to the ball centre [m], base (NaN
-        out of contact). With several contacts: the one of ``surface``.
-    normal : ndarray, shape (n, 3)
-        Outward unit normal there (NaN out of contact).
-    normal_force : ndarray, shape (n,)
-        Fn of that contact [N].
-    friction_force : ndarray, shape (n, 3)
-        Friction force on the ball, base [N].
-    n_contacts : ndarray of int, shape (n,)
-    compression : ndarray, shape (n,)
-        Spring compression [m].
-    tip : ndarray, shape (n, 3)
-        Tip-ball centre [m], base (the TCP at that compression).
-    wrench_true : ndarray, shape (n, 6)
-        Noise- and drift-free reading in S [N, N·m] (contact + gravity - reset).
-    contact_wrench : ndarray, shape (n, 6)
-        Contact wrench alone in S, moment about S's origin [N, N·m].
-    bias : ndarray, shape (n, 6)
-        The drift component of the reading [N, N·m].
-    intervals : tuple of ContactInterval
-        From the sensor-rate samples.
-    events : tuple of LimitEvent
-        Samples whose references were held (limits, speed, IK) or waits that
-        timed out.
-    scene : Scene
-    payload : Payload
-        The true payload.
-    noise : SensorNoise
-    seed : int or None
-    info : Mapping[str, Any]
-        Robot, controller, physics and trajectory parameters.
-    """
-
-    t: NDArray[np.float64]
-    in_contact: NDArray[np.bool_]
-    surface: NDArray[np.int64]
-    point: NDArray[np.float64]
-    normal: NDArray[np.float64]
-    normal_force: NDArray[np.float64]
-    friction_force: NDArray[np.float64]
-    n_contacts: NDArray[np.int64]
-    compression: NDArray[np.float64]
-    tip: NDArray[np.float64]
-    wrench_true: NDArray[np.float64]
-    contact_wrench: NDArray[np.float64]
-    bias: NDArray[np.float64]
-    intervals: tuple[ContactInterval, ...]
-    events: tuple[LimitEvent, ...]
-    scene: Scene
-    payload: Payload
-    noise: SensorNoise
-    seed: int | None
-    info: Mapping[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        for name in ("t", "in_contact", "surface", "point", "normal", "normal_force",
-                     "friction_force", "n_contacts", "compression", "tip", "wrench_true",
-                     "contact_wrench", "bias"):
-            object.__setattr__(self, name, _ro(getattr(self, name)))
-        object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
-
-    def to_dict(self, every: int = 1) -> dict[str, Any]:
-        """JSON-ready truth (format in ``docs/simulator.md``).
-
-        Per-sample values are listed for the samples in contact only (their
-        indices into the log are in ``samples.index``), rounded to 0.1 µm
-        (points, compression), 1e-9 (normals) and 1 µN (forces).
-
-        Parameters
-        ----------
-        every : int
-            List only every ``every``-th contact sample (1: all).
-        """
-        if not (isinstance(every, int) and every >= 1):
-            raise ValueError(f"every: expected a positive integer, got {every!r}")
-        idx = np.flatnonzero(self.in_contact)[::every]
-        pl = self.payload
-        return {
-            "format": TRUTH_FORMAT,
-            "version": TRUTH_VERSION,
-            "seed": self.seed,
-            "units": "SI (m, rad, s, N, N*m); points and normals in the base frame",
-            "n_samples": int(self.t.size),
-            "h": self.info.get("h"),
-            "scene": self.scene.to_dict(),
-            "payload": {"mass": pl.mass, "cog": pl.cog.tolist(), "gravity": pl.gravity},
-            "noise": self.noise.to_dict(),
-            "info": _jsonable(dict(self.info)),
-            "intervals": [iv.to_dict() for iv in self.intervals],
-            "events": [e.to_dict() for e in self.events],
-            "samples": {
-                "every": every,
-                "index": idx.tolist(),
-                "t": np.round(self.t[idx], 6).tolist(),
-                "surface": self.surface[idx].tolist(),
-                "n_contacts": self.n_contacts[idx].tolist(),
-                "point": np.round(self.point[idx], 7).tolist(),
-                "normal": np.round(self.normal[idx], 9).tolist(),
-                "normal_force": np.round(self.normal_force[idx], 6).tolist(),
-                "friction_force": np.round(self.friction_force[idx], 6).tolist(),
-                "compression": np.round(self.compression[idx], 7).tolist(),
-            },
-        }
-
-
-def _jsonable(x):
-    if isinstance(x, Mapping):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return x
-
-
-def write_json_atomic(data: Mapping[str, Any], path: str | os.PathLike[str]) -> None:
-    """Write ``data`` as compact JSON via a temporary file and :func:`os.replace`."""
-    from surfid._files import atomic_write_text
-
-    text = json.dumps(data, separators=(",", ":"), allow_nan=False) + "\n"
-    atomic_write_text(path, text)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class SimResult:
-    """What a simulation produces.
-
-    Attributes
-    ----------
-    log : ProbeLog
-        The session as a reader would return it (controller rate).
-    force_t : ndarray, shape (m,)
-        Sensor-rate time stamps [s] (1 kHz by default).
-    force_wrench : ndarray, shape (m, 6)
-        Sensor-rate readings in S [N, N·m], zeroed at the reset pose (the
-        controller-rate ``log.wrench`` is every k-th of them).
-    truth : SimTruth
-    """
-
-    log: ProbeLog
-    force_t: NDArray[np.float64]
-    force_wrench: NDArray[np.float64]
-    truth: SimTruth
-
-    def write_truth(self, path: str | os.PathLike[str], *, every: int = 1) -> None:
-        """Write the truth as JSON (atomically; format in ``docs/simulator.md``).
-
-        Parameters
-        ----------
-        path : path-like
-        every : int
-            Keep every ``every``-th contact sample in ``samples`` (1: all).
-        """
-        write_json_atomic(self.truth.to_dict(every), path)
+_LAB_RESOLUTION = LogResolution()
+"""The default of :func:`simulate_probing`: the lab logs' resolution."""
 
 
 def _intervals(t: NDArray, flags: NDArray, surf: NDArray) -> tuple[ContactInterval, ...]:
@@ -389,7 +88,7 @@ def simulate_probing(
     sensor_rate: float = 1000.0,
     tail: float = 0.0,
     max_duration: float = 3600.0,
-    resolution: LogResolution | None = LogResolution(),
+    resolution: LogResolution | None = _LAB_RESOLUTION,
     meta: Mapping[str, str] | None = None,
 ) -> SimResult:
     """Simulate a force-controlled probing session.
