@@ -355,6 +355,12 @@ def test_ruff_check_is_clean():
     assert not bad, "ruff check:\n" + "\n".join(bad)
 
 
+def test_ruff_allow_list_holds_only_files_with_findings():
+    findings = ruff_findings()
+    stale = [path for path in PENDING_RUFF if path not in findings]
+    assert not stale, "PENDING_RUFF entries now clean (remove them):\n" + "\n".join(stale)
+
+
 def test_allow_lists_hold_only_current_violations():
     """An entry whose violation is gone must be removed (the lists only shrink)."""
     imports = {(m, t) for m, t, _ in all_import_violations()}
