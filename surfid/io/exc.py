@@ -514,11 +514,29 @@ def _fast_arrow(
         return None
     if table.num_columns != ncol:
         return None
-    columns = [
-        col.chunk(0).to_numpy() if col.num_chunks == 1 else col.to_numpy()
-        for col in table.columns
-    ]
+    columns = [_arrow_column(col) for col in table.columns]
     return columns, table.num_rows
+
+
+def _arrow_column(col) -> NDArray[np.float64]:
+    """A float64 column of a pyarrow table as a numpy array, without a copy.
+
+    The values buffer is viewed directly: ``to_numpy`` would import pandas
+    (about a second of start-up) to check for it. There are no nulls
+    (``null_values=[]``), so the validity buffer is absent.
+    """
+    if col.num_chunks != 1:
+        return np.concatenate([_arrow_column_chunk(c) for c in col.chunks])
+    return _arrow_column_chunk(col.chunk(0))
+
+
+def _arrow_column_chunk(arr) -> NDArray[np.float64]:
+    if arr.null_count:  # pragma: no cover - null_values=[] gives no nulls
+        raise ValueError("unexpected null in a pyarrow float64 column")
+    data = arr.buffers()[1]
+    if data is None:
+        return np.zeros(0)
+    return np.frombuffer(data, dtype=np.float64, count=len(arr), offset=arr.offset * 8)
 
 
 def _fast(
