@@ -40,7 +40,7 @@ import shutil
 import stat
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from surfid.errors import InputOverwriteError, OutputPathError, SurfidError
 
@@ -319,18 +319,40 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     NotRegularFileError
         ``path`` is not a regular file.
     """
+    h = hashlib.sha256()
+    _hash_into(h, path)
+    return h.hexdigest()
+
+
+def _hash_into(h: Any, path: str | os.PathLike[str]) -> None:
     fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
             raise NotRegularFileError(f"{path}: not a regular file ({file_type(st)}); "
                                       "refusing to read it")
-        h = hashlib.sha256()
         while block := os.read(fd, 1 << 20):
             h.update(block)
-        return h.hexdigest()
     finally:
         os.close(fd)
+
+
+def files_sha256(paths: list[str | os.PathLike[str]]) -> str:
+    """SHA-256 (hex) of the bytes of several regular files, one after the other.
+
+    One file gives :func:`file_sha256`; a ROS 2 bag folder is hashed as its
+    ``metadata.yaml`` followed by its ``.mcap`` files. Each file is checked as
+    :func:`file_sha256` checks it.
+    """
+    h = hashlib.sha256()
+    for path in paths:
+        _hash_into(h, path)
+    return h.hexdigest()
+
+
+def file_sha256_or_none(path: str | os.PathLike[str] | None) -> str | None:
+    """:func:`file_sha256` of ``path``, or ``None`` when no path is given."""
+    return None if path is None else file_sha256(path)
 
 
 # --------------------------------------------------------------------------- writing

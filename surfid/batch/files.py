@@ -1,11 +1,11 @@
 """Hashes and atomic file operations of the batch engine.
 
 The primitives live in :mod:`surfid._files` (one module for every command);
-this module re-exports them under the batch's names. Files are written to a temporary name in their folder and renamed into
-place; folders are built under a temporary name and swapped in
-(:func:`swap_dir`). :func:`clean_stale` removes what an interrupted batch
-left behind. Temporary names start with ``.tmp-``, folders set aside for
-removal with ``.trash-``.
+this module re-exports them under the batch's names. Files are written to a
+temporary name in their folder and renamed into place; folders are built
+under a temporary name and swapped in (:func:`swap_dir`). :func:`clean_stale`
+removes what an interrupted batch left behind. Temporary names start with
+``.tmp-``, folders set aside for removal with ``.trash-``.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from surfid._files import (
     NotRegularFileError,
     atomic_write_bytes,
     file_sha256,
+    file_sha256_or_none,
     remove_tree,
     replace_dir,
 )
@@ -41,10 +42,6 @@ __all__ = [
     "robot_sha256",
     "swap_dir",
 ]
-
-
-def file_sha256_or_none(path: str | None) -> str | None:
-    return None if path is None else file_sha256(path)
 
 
 def json_sha256(obj: Any) -> str:

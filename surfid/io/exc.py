@@ -33,6 +33,7 @@ from typing import BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 
+from surfid._files import atomic_writer
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
 from surfid.io.records import Note, ProbeLog
@@ -41,7 +42,6 @@ from surfid.io.text import (
     BadLine,
     BadLineTracker,
     HashedChunks,
-    atomic_write,
     check_fields,
     decode_header,
     fallback_note,
@@ -922,4 +922,5 @@ def write(log: ProbeLog, path: str | os.PathLike[str], robot: RobotModel) -> Non
             for text in format_rows(rows):
                 f.write(text.encode("ascii"))
 
-    atomic_write(path, emit)
+    with atomic_writer(path) as f:
+        emit(f)

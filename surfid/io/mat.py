@@ -20,12 +20,13 @@ from typing import Any, BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 
+from surfid._files import atomic_writer, file_sha256
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
 from surfid.io.exc import apply_map
 from surfid.io.records import Note, ProbeLog
 from surfid.io.runs import Locator, build_logs, nominal_period
-from surfid.io.text import atomic_write, sha256_file, shorten, snippet
+from surfid.io.text import shorten, snippet
 from surfid.robot.coupling import motors_from_joints
 from surfid.robot.model import RobotModel
 
@@ -150,7 +151,11 @@ def read(
     """
     options = options or ReadOptions()
     name = str(path)
-    sha = sha256_file(path)
+    try:
+        sha = file_sha256(path)
+    except OSError as err:
+        reason = err.strerror or type(err).__name__
+        raise LogFormatError(f"cannot read the file: {reason}", path=path) from err
     data, warned = _load(name)
     notes = [
         Note(kind="warning", message=f"{name}: scipy.io.loadmat: {w}") for w in warned
@@ -324,4 +329,5 @@ def write(log: ProbeLog, path: str | os.PathLike[str], robot: RobotModel) -> Non
     def emit(f: BinaryIO) -> None:
         f.write(content)
 
-    atomic_write(path, emit)
+    with atomic_writer(path) as f:
+        emit(f)

@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from surfid.transforms import quaternion_from_matrix
+
 MAGIC = b"\x89MCAP0\r\n"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 WRENCH_STAMPED = "geometry_msgs/msg/WrenchStamped"
@@ -249,63 +251,11 @@ class Topic:
     channel_id: int = 0
 
 
-# Shepperd's cases (largest of trace, m00, m11, m22): the component computed as s / 4,
-# then (component, (m[a] +- m[b]) / s) for the other three
-_SHEPPERD = (
-    (3, ((0, (2, 1), (1, 2), -1), (1, (0, 2), (2, 0), -1), (2, (1, 0), (0, 1), -1))),
-    (0, ((1, (0, 1), (1, 0), 1), (2, (0, 2), (2, 0), 1), (3, (2, 1), (1, 2), -1))),
-    (1, ((0, (0, 1), (1, 0), 1), (2, (1, 2), (2, 1), 1), (3, (0, 2), (2, 0), -1))),
-    (2, ((0, (0, 2), (2, 0), 1), (1, (1, 2), (2, 1), 1), (3, (1, 0), (0, 1), -1))),
-)
-
-
-def quaternion_from_matrix(
-    r: NDArray[np.float64], out: NDArray[np.float64] | None = None
-) -> NDArray[np.float64]:
-    """Unit quaternions [x, y, z, w], shape (n, 4), w >= 0, from rotations (n, 3, 3).
-
-    Shepperd's method: per sample, the formula built on the largest of
-    (trace, m00, m11, m22) is used, so it never divides by a small number.
-    Each formula is evaluated only for the samples that use it (a trajectory
-    usually needs one), written into ``out`` if given.
-    """
-    n = r.shape[0]
-    q = np.empty((n, 4)) if out is None else out
-    m00, m11, m22 = r[:, 0, 0], r[:, 1, 1], r[:, 2, 2]
-    diag = np.empty((4, n))
-    np.add(m00, m11, out=diag[0])
-    diag[0] += m22
-    np.subtract(m00, m11, out=diag[1])
-    diag[1] -= m22
-    np.subtract(m11, m00, out=diag[2])
-    diag[2] -= m22
-    np.subtract(m22, m00, out=diag[3])
-    diag[3] -= m11
-    k = np.argmax(diag, axis=0)
-    for j, (big, others) in enumerate(_SHEPPERD):
-        if n and np.all(k == j):
-            idx: slice | NDArray[np.int64] = slice(None)
-        elif (idx := np.flatnonzero(k == j)).size == 0:
-            continue
-        s = 2.0 * np.sqrt(np.maximum(diag[j][idx] + 1.0, 1e-300))
-        inv = 1.0 / s
-        q[idx, big] = 0.25 * s
-        for c, a, b, sign in others:  # (m[a] +- m[b]) / s
-            u, w = r[:, a[0], a[1]][idx], r[:, b[0], b[1]][idx]
-            q[idx, c] = ((u + w) if sign > 0 else (u - w)) * inv
-    norm = np.sqrt(np.einsum("ij,ij->i", q, q))
-    q /= norm[:, None]
-    neg = q[:, 3] < 0
-    if neg.any():
-        q[neg] *= -1.0
-    return q
-
-
 def pose7(t: NDArray[np.float64]) -> NDArray[np.float64]:
     """[x, y, z, qx, qy, qz, qw] from transforms (n, 4, 4)."""
     out = np.empty((t.shape[0], 7))
     out[:, :3] = t[:, :3, 3]
-    quaternion_from_matrix(t[:, :3, :3], out=out[:, 3:])
+    quaternion_from_matrix(t[:, :3, :3], out=out[:, 3:], signed_zero=True)
     return out
 
 

@@ -33,6 +33,7 @@ from typing import BinaryIO
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from surfid._files import atomic_writer
 from surfid._validate import as_wrench
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
@@ -53,7 +54,6 @@ from surfid.io.text import (
     BadLine,
     BadLineTracker,
     HashedChunks,
-    atomic_write,
     check_fields,
     decode_header,
     fallback_note,
@@ -789,4 +789,5 @@ def write(
                 )
             )
 
-    atomic_write(path, emit)
+    with atomic_writer(path) as f:
+        emit(f)

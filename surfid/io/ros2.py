@@ -16,7 +16,6 @@ frames and time handling: ``docs/formats/ros2.md``.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import os
 import re
@@ -248,16 +247,14 @@ def _bag_files(path: Path) -> list[Path]:
 
 
 def _sha256(path: Path, files: list[Path]) -> str:
-    if not path.is_dir():
-        from surfid.io.text import sha256_file
+    """The bag's SHA-256: the file, or a folder's metadata.yaml then its .mcap files."""
+    from surfid._files import files_sha256
 
-        return sha256_file(path)
-    h = hashlib.sha256()
-    for f in [path / "metadata.yaml", *files]:
-        with open(f, "rb") as fh:
-            while block := fh.read(1 << 20):
-                h.update(block)
-    return h.hexdigest()
+    try:
+        return files_sha256([path] if not path.is_dir() else [path / "metadata.yaml", *files])
+    except OSError as err:
+        reason = err.strerror or type(err).__name__
+        raise LogFormatError(f"cannot read the file: {reason}", path=path) from err
 
 
 def _decode(path: Path, files: list[Path], robot: RobotModel, notes: list[Note],
@@ -424,7 +421,7 @@ def _decode_cut_file(f, file: Path, size: int, robot, series, info, chosen, *,
     if sal.header is not None:
         info["profile"], info["library"] = sal.header
     channels: dict[str, tuple[str, str, str, Any]] = {}
-    for cid, (topic, sid, enc, _) in sal.channels.items():
+    for _cid, (topic, sid, enc, _) in sal.channels.items():
         name, senc, data = sal.schemas.get(sid, ("", "", b""))
         channels[topic] = (name, senc, enc, Schema(id=sid, name=name, encoding=senc,
                                                    data=data))

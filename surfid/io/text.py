@@ -6,18 +6,18 @@ every byte (so a log never has to fit in memory, and ``source_sha256`` costs
 no second pass), :class:`BadLine` and :class:`BadLineTracker` implement the
 defect table's rules for broken data lines (a line cut short at the very end
 is dropped with a ``"repair"`` note, any other bad line raises or, with
-``skip_bad_lines``, is skipped and counted), and :func:`atomic_write` gives
-every writer the temp-file-plus-:func:`os.replace` discipline. See
-``docs/formats/adding-a-reader.md``.
+``skip_bad_lines``, is skipped and counted). Writers write atomically with
+:func:`surfid._files.atomic_writer` (temporary file, fsync,
+:func:`os.replace`) and hash files with :func:`surfid._files.file_sha256`.
+See ``docs/formats/adding-a-reader.md``.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
@@ -67,26 +67,6 @@ def open_binary(path: str | os.PathLike[str]) -> BinaryIO:
     except OSError as err:
         reason = err.strerror or type(err).__name__
         raise LogFormatError(f"cannot read the file: {reason}", path=path) from err
-
-
-def sha256_file(path: str | os.PathLike[str]) -> str:
-    """Hex SHA-256 of the file's bytes, read in chunks.
-
-    Parameters
-    ----------
-    path : path-like
-        The file.
-
-    Returns
-    -------
-    digest : str
-        64 hex digits.
-    """
-    h = hashlib.sha256()
-    with open_binary(path) as f:
-        while block := f.read(CHUNK_BYTES):
-            h.update(block)
-    return h.hexdigest()
 
 
 class HashedChunks:
@@ -344,30 +324,6 @@ def format_rows(
             yield "".join([fmt % tuple(r) for r in block.tolist()])
         else:
             yield "".join(prefix + " ".join(format_floats(r)) + "\n" for r in block)
-
-
-def atomic_write(
-    path: str | os.PathLike[str], write: Callable[[BinaryIO], None]
-) -> None:
-    """Write a file so that readers see either the old file or the whole new one.
-
-    ``write`` receives a binary file object in the destination's directory;
-    when it returns the file is flushed, synced and moved over ``path`` with
-    :func:`os.replace` (:func:`surfid._files.atomic_writer`, whose permission
-    rule applies). If ``write`` raises, the temporary file is removed and
-    ``path`` is left untouched.
-
-    Parameters
-    ----------
-    path : path-like
-        Destination.
-    write : callable
-        ``write(f)`` writes the whole content to ``f``.
-    """
-    from surfid._files import atomic_writer
-
-    with atomic_writer(Path(path)) as f:
-        write(f)
 
 
 @dataclass(frozen=True, slots=True)
