@@ -774,3 +774,44 @@ def test_reads_sessions_with_the_constant_transforms_on_tf(tmp_path, robot, rng)
             if c.topic == "/tf"
         ]
     assert len(tf) == ok.sum() and all(len(m.transforms) == 3 for m in tf)
+
+
+# ---------------------------------------------------------------------------
+# metadata only
+
+
+def test_read_session_meta_matches_the_full_read(written):
+    from surfid.io.session_file import read_session_meta
+
+    path, _, _ = written
+    _, full = read_session(path)
+    meta = read_session_meta(path)
+    for name in ("path", "format_version", "surfid_version", "library", "robot_name",
+                 "robot_source", "robot_toml", "joint_names", "time_origin_ns"):
+        assert getattr(meta, name) == getattr(full, name), name
+    assert dict(meta.reader_options) == dict(full.reader_options)
+    assert dict(meta.topics) == {} and dict(meta.extra_topics) == {}
+
+
+def test_read_session_meta_reads_no_sample(written, tmp_path):
+    """The samples may be damaged, or missing (a file cut short): the metadata still reads."""
+    from surfid.io.session_file import read_session_meta
+
+    path, _, _ = written
+    data = path.read_bytes()
+    first_chunk = data.index(b"zstd") - 40  # well inside the first chunk's record head
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: first_chunk + 50])
+    with pytest.raises(LogFormatError):
+        read_session(cut, strict=True)
+    assert read_session_meta(cut).robot_toml == read_session_meta(path).robot_toml
+
+
+@pytest.mark.parametrize("content", [b"", b"% Exc_handler log\n0 1 2\n", b"\x89MCAP0\r\n"])
+def test_read_session_meta_refuses_what_is_not_a_session(tmp_path, content):
+    from surfid.io.session_file import read_session_meta
+
+    p = tmp_path / "x.mcap"
+    p.write_bytes(content)
+    with pytest.raises(LogFormatError, match=str(p)):
+        read_session_meta(p)

@@ -73,7 +73,8 @@ def _summary(result) -> list[str]:
 
     for s in r["surfaces"]:
         se = s["stderr"]
-        head = f"  {s['name']}: {s['kind']}, {s['n_inliers']} inliers, RMS {s['rms_m'] * 1e3:.3f} mm"
+        head = (f"  {s['name']}: {s['kind']}, {s['n_inliers']} inliers, "
+                f"RMS {s['rms_m'] * 1e3:.3f} mm")
         if s["kind"] == "plane":
             ang = se.get("normal_angle_rad")
             detail = (f"normal ({', '.join(f'{x:.5f}' for x in s['normal'])})"
@@ -154,7 +155,8 @@ def fit(ctx: click.Context, input_path: str, outdir: str, robot_name: str,
     """Identify the planes, cylinders and spheres probed in INPUT.
 
     INPUT is a lab log in any supported format (read on the fly, with the
-    same defect handling as surfid ingest) or a session file. Writes OUTDIR/report.json (SI, schema docs/report.schema.json),
+    same defect handling as surfid ingest) or a session file. Writes
+    OUTDIR/report.json (SI, schema docs/report.schema.json),
     report.html, surfaces.glb/.ply/.stl, contacts.ply, scene.mcap, cell.toml,
     cell.mod (ABB RAPID) and cell_tf.yaml (ROS 2). Nothing is left in OUTDIR
     (nor any folder created for it) if it fails, and an OUTDIR that is, holds
@@ -210,10 +212,10 @@ def _robot(ctx: click.Context, name: str, input_path: str, strict: bool = False)
             from surfid.io import detect_format
 
             if detect_format(input_path) == "session":
-                from surfid.io.session_file import read_session
+                from surfid.io.session_file import read_session_meta
                 from surfid.robot import robot_from_toml
 
-                _, meta = read_session(input_path, strict=strict)
+                meta = read_session_meta(input_path)  # the metadata only, not the samples
                 if meta.robot_toml:
                     return robot_from_toml(meta.robot_toml, meta.robot_source or meta.robot_name)
         except ImportError:  # pragma: no cover - session support not installed
