@@ -22,13 +22,10 @@ import contextlib
 import dataclasses
 import io
 import json
-import math
 import os
 import struct
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -36,547 +33,42 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from surfid import __version__
 from surfid.errors import LogFormatError
 from surfid.io.mcap_records import (
     _REC_HEAD,
     JOINT_STATE,
     MAGIC,
-    TF_MESSAGE,
     WRENCH_STAMPED,
     ChunkReader,
     Salvage,
-    Topic,
-    _joint_state_layout,
     _Mismatch,
     _string,
     _string_map,
-    _tf_layout,
-    _wrench_layout,
     header_library,
     is_complete,
-    pose7,
-    quaternion_from_matrix,
     salvage_mcap,
 )
-from surfid.io.mcap_records import write_mcap as _write_mcap
 from surfid.io.records import Note, ProbeLog
+from surfid.io.session_schema import (  # the names defined here before the split
+    EXTENSIONS,
+    FORMAT_VERSION,
+    LIBRARY_PREFIX,
+    NAME,
+    SCHEMAS,
+    TOPIC_JOINTS,
+    TOPIC_REFERENCE,
+    TOPIC_WRENCH,
+    SessionMeta,
+    WrenchSeries,
+)
+from surfid.io.session_write import (
+    write_session,
+)
 from surfid.io.text import snippet
-from surfid.robot.kinematics import forward_kinematics, tcp2sensor
 from surfid.robot.model import RobotModel
 
 if TYPE_CHECKING:
     from surfid.io.base import ReadOptions
-
-NAME = "session"
-EXTENSIONS = (".mcap",)
-FORMAT_VERSION = 1
-LIBRARY_PREFIX = "surfid-session/"
-LIBRARY = f"{LIBRARY_PREFIX}{FORMAT_VERSION} surfid/{__version__}"
-
-TOPIC_JOINTS = "/joint_states"
-TOPIC_WRENCH = "/wrench_raw"
-TOPIC_REFERENCE = "/joint_reference"
-TOPIC_TF = "/tf"
-TOPIC_TF_STATIC = "/tf_static"
-RESERVED_TOPICS = (
-    TOPIC_JOINTS,
-    TOPIC_WRENCH,
-    TOPIC_REFERENCE,
-    TOPIC_TF,
-    TOPIC_TF_STATIC,
-)
-FRAMES = ("base", "flange", "sensor", "tcp")
-_quaternion_from_matrix = quaternion_from_matrix  # the older private name
-
-CHUNK_BYTES = 1 << 20  #: target uncompressed chunk size [bytes]; small enough for cache
-ZSTD_LEVEL = -5  #: a fast level: 2x faster than level 1 for a 9% larger file
-FK_BATCH = 4096  #: samples per forward-kinematics batch for /tf (fastest measured)
-
-# ---------------------------------------------------------------------------
-# ROS 2 message definitions (ros2msg: top-level type, then its dependencies)
-
-_DEFS = {
-    "builtin_interfaces/Time": "int32 sec\nuint32 nanosec\n",
-    "std_msgs/Header": "builtin_interfaces/Time stamp\nstring frame_id\n",
-    "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
-    "geometry_msgs/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
-    "geometry_msgs/Wrench": (
-        "geometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n"
-    ),
-    "geometry_msgs/Transform": (
-        "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"
-    ),
-    "geometry_msgs/TransformStamped": (
-        "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform "
-        "transform\n"
-    ),
-}
-
-
-def _msgdef(top: str, deps: tuple[str, ...]) -> str:
-    parts = [top]
-    for name in deps:
-        parts.append("=" * 80 + f"\nMSG: {name}\n" + _DEFS[name])
-    return "\n".join(parts)
-
-
-SCHEMAS = {
-    JOINT_STATE: _msgdef(
-        "std_msgs/Header header\n\nstring[] name\nfloat64[] position\n"
-        "float64[] velocity\nfloat64[] effort\n",
-        ("std_msgs/Header", "builtin_interfaces/Time"),
-    ),
-    WRENCH_STAMPED: _msgdef(
-        "std_msgs/Header header\ngeometry_msgs/Wrench wrench\n",
-        (
-            "std_msgs/Header",
-            "builtin_interfaces/Time",
-            "geometry_msgs/Wrench",
-            "geometry_msgs/Vector3",
-        ),
-    ),
-    TF_MESSAGE: _msgdef(
-        "geometry_msgs/TransformStamped[] transforms\n",
-        (
-            "geometry_msgs/TransformStamped",
-            "std_msgs/Header",
-            "builtin_interfaces/Time",
-            "geometry_msgs/Transform",
-            "geometry_msgs/Vector3",
-            "geometry_msgs/Quaternion",
-        ),
-    ),
-}
-
-# ---------------------------------------------------------------------------
-# Public containers
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class WrenchSeries:
-    """A wrench time series for an extra ``WrenchStamped`` topic.
-
-    Attributes
-    ----------
-    t : ndarray, shape (m,)
-        Time [s] on the session's time base, strictly increasing.
-    wrench : ndarray, shape (m, 6)
-        [Fx, Fy, Fz, Mx, My, Mz] [N, N·m] in frame ``frame_id``.
-    frame_id : str
-        Frame the wrench is expressed in (e.g. ``"sensor"``).
-    """
-
-    t: NDArray[np.float64]
-    wrench: NDArray[np.float64]
-    frame_id: str = "sensor"
-
-    def __post_init__(self) -> None:
-        t = np.array(self.t, dtype=np.float64).reshape(-1)
-        w = np.array(self.wrench, dtype=np.float64)
-        if w.shape != (t.shape[0], 6):
-            raise ValueError(f"wrench: expected shape ({t.shape[0]}, 6), got {w.shape}")
-        if not np.all(np.isfinite(t)) or (t.size > 1 and np.any(np.diff(t) <= 0)):
-            raise ValueError("t: expected finite, strictly increasing time stamps")
-        if not isinstance(self.frame_id, str) or not self.frame_id:
-            raise ValueError(
-                f"frame_id: expected a non-empty string, got {self.frame_id!r}"
-            )
-        t.setflags(write=False)
-        w.setflags(write=False)
-        object.__setattr__(self, "t", t)
-        object.__setattr__(self, "wrench", w)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class SessionMeta:
-    """What a session file records besides the :class:`ProbeLog`.
-
-    Attributes
-    ----------
-    path : str
-        The session file.
-    format_version : int
-        Session format version (``FORMAT_VERSION`` when written by this surfid).
-    surfid_version, library : str
-        Writer's surfid version and the MCAP header's library string.
-    robot_name, robot_source, robot_toml : str
-        Robot description used at ingest (the full TOML text).
-    joint_names : tuple of str
-        Joint names of ``/joint_states``, in the order of ``ProbeLog.q``.
-    time_origin_ns : int
-        ROS time [ns since the Unix epoch] of t = 0.
-    reader_options : Mapping
-        Reader options used at ingest.
-    topics : Mapping[str, int]
-        Message count per topic.
-    extra_topics : Mapping[str, WrenchSeries]
-        ``WrenchStamped`` topics other than ``/wrench_raw`` (e.g.
-        ``/wrench_contact``), on the session's time base.
-    fast_path : bool
-        True if every topic was gathered by the vectorised path.
-    recovery : str
-        "" for a complete file; for a file cut short (no summary or footer),
-        the warning saying where it stops being readable and what was lost
-        (also in the log's notes).
-    """
-
-    path: str
-    format_version: int
-    surfid_version: str
-    library: str
-    robot_name: str
-    robot_source: str
-    robot_toml: str
-    joint_names: tuple[str, ...]
-    time_origin_ns: int
-    reader_options: Mapping[str, Any] = field(default_factory=dict)
-    topics: Mapping[str, int] = field(default_factory=dict)
-    extra_topics: Mapping[str, WrenchSeries] = field(default_factory=dict)
-    fast_path: bool = True
-    recovery: str = ""
-
-
-
-# ---------------------------------------------------------------------------
-# Time origin
-
-
-def _parse_iso_ns(text: str) -> int | None:
-    try:
-        dt = datetime.fromisoformat(text.strip())
-    except (ValueError, TypeError):
-        return None
-    if dt.tzinfo is None:
-        dt = dt.replace(tzinfo=UTC)
-    return (dt - datetime(1970, 1, 1, tzinfo=UTC)) // timedelta(microseconds=1) * 1000
-
-
-def _time_origin(meta: Mapping[str, str], t_min: float) -> tuple[int, str]:
-    """ROS time [ns] of t = 0 and the rule that chose it (docs/session-file.md)."""
-    raw = meta.get("time_origin_ns")
-    if raw is not None:
-        try:
-            v = int(str(raw).strip())
-        except ValueError:
-            v = -1
-        if v >= 0:
-            return v, "meta time_origin_ns"
-    started = meta.get("started")
-    if started:
-        v = _parse_iso_ns(str(started))
-        if v is not None and v >= 0:
-            return v, "meta started (naive times taken as UTC)"
-    if t_min < 0:
-        rule = "Unix epoch plus whole seconds making t >= 0"
-        return math.ceil(-t_min) * 10**9, rule
-    return 0, "Unix epoch"
-
-
-def _iso(ns: int) -> str:
-    dt = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(microseconds=ns // 1000)
-    return dt.isoformat()
-
-
-def _ranges(mask: NDArray[np.bool_]) -> list[list[int]]:
-    """Half-open index ranges [start, stop) where ``mask`` is True."""
-    m = np.concatenate([[False], mask, [False]]).astype(np.int8)
-    d = np.flatnonzero(np.diff(m))
-    return [[int(a), int(b)] for a, b in zip(d[::2], d[1::2], strict=True)]
-
-
-# ---------------------------------------------------------------------------
-# Writing
-
-
-def write_session(
-    log: ProbeLog,
-    path: str | os.PathLike[str],
-    robot: RobotModel,
-    *,
-    extra_topics: Mapping[str, WrenchSeries | tuple] | None = None,
-    options: ReadOptions | None = None,
-    compression: str = "zstd",
-) -> None:
-    """Write ``log`` as a session file (ROS 2 MCAP), atomically.
-
-    Parameters
-    ----------
-    log : ProbeLog
-        The run to store.
-    path : path-like
-        Output file; written to a temporary file beside it, then renamed.
-    robot : RobotModel
-        Robot description: joint names, the forward kinematics for ``/tf``
-        and the TOML text recorded in the ``robot`` metadata.
-    extra_topics : Mapping[str, WrenchSeries or (t, wrench, frame_id)], optional
-        More ``geometry_msgs/msg/WrenchStamped`` topics, e.g.
-        ``{"/wrench_contact": (t (m,), wrench (m, 6), "sensor")}``, with t [s]
-        on the session's time base and the wrench [N, N·m].
-    options : ReadOptions, optional
-        Reader options used to read the source, recorded in ``source``.
-    compression : {"zstd", "lz4", ""}
-        Chunk compression.
-
-    Raises
-    ------
-    ValueError
-        Bad ``extra_topics``, unknown ``compression``, or time stamps that do
-        not fit ROS time (before 1970, after 2038, closer than 1 ns).
-    OSError
-        The file cannot be written (nothing is left behind).
-
-    Examples
-    --------
-    >>> import pathlib, tempfile
-    >>> from surfid.robot import load_robot
-    >>> robot = load_robot("irb2000")
-    >>> log = ProbeLog(t=[0.0, 0.005], q=np.zeros((2, 6)), wrench=np.zeros((2, 6)))
-    >>> with tempfile.TemporaryDirectory() as tmp:
-    ...     out = pathlib.Path(tmp) / "run.mcap"
-    ...     write_session(log, out, robot)
-    ...     back, meta = read_session(out)
-    >>> back.n, meta.joint_names[0]
-    (2, 'joint_1')
-    """
-    if compression not in ("zstd", "lz4", ""):
-        raise ValueError(
-            f"compression: expected 'zstd', 'lz4' or '', got {compression!r}"
-        )
-    extras = _check_extras(extra_topics)
-    path = Path(path)
-    t_all = [log.t] + [s.t for s in extras.values()]
-    t_min = min((float(x.min()) for x in t_all if x.size), default=0.0)
-    origin, rule = _time_origin(log.meta, t_min)
-
-    def to_ns(t: NDArray[np.float64], what: str) -> NDArray[np.int64]:
-        ns = origin + np.round(t * 1e9).astype(np.int64)
-        if ns.size and (ns.min() < 0 or ns.max() >= 2**31 * 10**9):
-            raise ValueError(f"{what}: time stamps outside ROS time (1970..2038)")
-        if ns.size > 1 and np.any(np.diff(ns) <= 0):
-            raise ValueError(f"{what}: time stamps closer than 1 ns cannot be stored")
-        return ns
-
-    stamps = to_ns(log.t, "t")
-    extra_ns = {name: to_ns(s.t, name) for name, s in extras.items()}
-    union = stamps
-    if extra_ns:
-        union = np.unique(np.concatenate([stamps, *extra_ns.values()]))
-    rows_main = np.searchsorted(union, stamps)
-    topics = _topics(log, robot, rows_main, union, extras, extra_ns)
-    meta_records = _metadata(log, robot, options, origin, rule, extras)
-    from surfid._files import atomic_writer
-
-    with atomic_writer(path, buffering=1 << 20) as f:
-        _write_mcap(
-            f,
-            topics,
-            union,
-            meta_records,
-            compression,
-            library=LIBRARY,
-            schemas=SCHEMAS,
-            chunk_bytes=CHUNK_BYTES,
-            zstd_level=ZSTD_LEVEL,
-        )
-
-
-def _check_extras(extra_topics) -> dict[str, WrenchSeries]:
-    out: dict[str, WrenchSeries] = {}
-    for name, value in (extra_topics or {}).items():
-        if (
-            not isinstance(name, str)
-            or not name.startswith("/")
-            or name in RESERVED_TOPICS
-        ):
-            raise ValueError(
-                f"extra_topics: expected a topic name starting with '/' and not one of "
-                f"{', '.join(RESERVED_TOPICS)}, got {name!r}"
-            )
-        if isinstance(value, WrenchSeries):
-            out[name] = value
-            continue
-        try:
-            t, wrench, frame_id = value
-        except (TypeError, ValueError) as err:
-            raise ValueError(
-                f"extra_topics[{name!r}]: expected (t, wrench, frame_id), got {value!r}"
-            ) from err
-        try:
-            out[name] = WrenchSeries(t=t, wrench=wrench, frame_id=frame_id)
-        except ValueError as err:
-            raise ValueError(f"extra_topics[{name!r}]: {err}") from err
-    return out
-
-
-def _topics(log, robot, rows_main, union, extras, extra_ns) -> list[Topic]:
-    names = tuple(robot.joint_names)
-    n_vel = 6 if log.qd is not None else 0
-    n_eff = 6 if log.tau is not None else 0
-    values = {"position": log.q}
-    if log.qd is not None:
-        values["velocity"] = log.qd
-    if log.tau is not None:
-        values["effort"] = log.tau
-    topics = [
-        Topic(
-            TOPIC_JOINTS,
-            JOINT_STATE,
-            _joint_state_layout(names, "", 6, n_vel, n_eff),
-            rows_main,
-            values,
-        ),
-        Topic(
-            TOPIC_WRENCH,
-            WRENCH_STAMPED,
-            _wrench_layout("sensor"),
-            rows_main,
-            {"wrench": log.wrench},
-        ),
-    ]
-    if log.q_ref is not None:
-        topics.append(
-            Topic(
-                TOPIC_REFERENCE,
-                JOINT_STATE,
-                _joint_state_layout(names, "", 6, 0, 0),
-                rows_main,
-                {"position": log.q_ref},
-            )
-        )
-    # /tf_static: the two constant transforms, once (latched: transient local);
-    # /tf: base -> flange for every sample whose joint values are finite, from the
-    # forward kinematics, computed chunk by chunk while the writer compresses
-    static = [
-        ("flange", "sensor", pose7(robot.sensor.sensor2flange()[None])[0]),
-        ("sensor", "tcp", pose7(tcp2sensor(robot)[None])[0]),
-    ]
-    ok = np.all(np.isfinite(log.q), axis=1)
-    q_ok = log.q if ok.all() else log.q[ok]
-    flange_poses = _FlangePoses(robot, q_ok)
-    topics.insert(
-        0,
-        Topic(
-            TOPIC_TF_STATIC,
-            TF_MESSAGE,
-            _tf_layout(static),
-            rows_main[:1] if rows_main.size else rows_main,
-            {},
-            stamps=("tf0", "tf1"),
-            durability=1,
-            depth=1,
-        ),
-    )
-    topics.append(
-        Topic(
-            TOPIC_TF,
-            TF_MESSAGE,
-            _tf_layout([("base", "flange", np.zeros(7))]),
-            rows_main[ok],
-            {"tf0_pose": flange_poses},
-            stamps=("tf0",),
-        )
-    )
-    for name, series in extras.items():
-        topics.append(
-            Topic(
-                name,
-                WRENCH_STAMPED,
-                _wrench_layout(series.frame_id),
-                np.searchsorted(union, extra_ns[name]),
-                {"wrench": series.wrench},
-            )
-        )
-    return topics
-
-
-class _FlangePoses:
-    """``(a, b) -> (b - a, 7)`` flange poses of ``q[a:b]``, computed in batches.
-
-    The writer asks for consecutive ranges of a chunk's size. The forward
-    kinematics and the quaternions run on :data:`FK_BATCH` samples at a time
-    (a quarter less CPU than a chunk's thousand: fewer numpy calls, still in
-    cache), and each batch is kept until the ranges move past it. Each pose
-    depends on its own joint values and the fixed batch boundaries only, so
-    the file stays the same for the same log.
-    """
-
-    def __init__(self, robot: RobotModel, q: NDArray[np.float64]) -> None:
-        self.robot = robot
-        self.q = q
-        self.batch = -1
-        self.poses = np.zeros((0, 7))
-
-    def __call__(self, a: int, b: int) -> NDArray[np.float64]:
-        parts = []
-        while a < b:
-            j = a // FK_BATCH
-            lo = j * FK_BATCH
-            if j != self.batch:
-                q = self.q[lo : lo + FK_BATCH]
-                self.poses = pose7(forward_kinematics(self.robot, q))
-                self.batch = j
-            hi = min(b, lo + FK_BATCH)
-            parts.append(self.poses[a - lo : hi - lo])
-            a = hi
-        if len(parts) == 1:
-            return parts[0]
-        return np.concatenate(parts) if parts else np.zeros((0, 7))
-
-
-def _metadata(
-    log, robot, options, origin, rule, extras
-) -> list[tuple[str, dict[str, str]]]:
-    if options is None:
-        opts: dict[str, Any] = {}
-    elif dataclasses.is_dataclass(options):
-        opts = dataclasses.asdict(options)
-    else:
-        opts = dict(options)
-    fields = [f for f in ("q_ref", "qd", "tau") if getattr(log, f) is not None]
-    return [
-        (
-            "surfid",
-            {"surfid_version": __version__, "format_version": str(FORMAT_VERSION)},
-        ),
-        (
-            "robot",
-            {
-                "name": robot.name,
-                "source": robot.source,
-                "joint_names": json.dumps(list(robot.joint_names)),
-                "toml": robot.toml_text,
-            },
-        ),
-        (
-            "source",
-            {
-                "path": log.source,
-                "sha256": log.source_sha256,
-                "format": log.format,
-                "run": str(log.run),
-                "reader_options": json.dumps(opts, sort_keys=True),
-            },
-        ),
-        ("meta", {str(k): str(v) for k, v in log.meta.items()}),
-        ("notes", {"json": json.dumps([n.to_dict() for n in log.notes])}),
-        (
-            "session",
-            {
-                "robot": log.robot,
-                "n_samples": str(log.n),
-                "fields": ",".join(fields),
-                "time_origin_ns": str(origin),
-                "time_origin": _iso(origin),
-                "time_origin_rule": rule,
-                "invalid_count": str(int(np.count_nonzero(~log.valid))),
-                "invalid_ranges": json.dumps(_ranges(~log.valid)),
-                "extra_topics": json.dumps(sorted(extras)),
-            },
-        ),
-    ]
-
-
 
 # ---------------------------------------------------------------------------
 # Reading
@@ -1131,3 +623,29 @@ __all__ = [
     "sniff",
     "write_session",
 ]
+
+
+# The names defined here before the split (surfid.io.session_file.X keeps working).
+from surfid.io.session_schema import (  # noqa: E402, F401
+    _DEFS,
+    CHUNK_BYTES,
+    FK_BATCH,
+    FRAMES,
+    LIBRARY,
+    RESERVED_TOPICS,
+    TOPIC_TF,
+    TOPIC_TF_STATIC,
+    ZSTD_LEVEL,
+    _iso,
+    _msgdef,
+    _parse_iso_ns,
+    _quaternion_from_matrix,
+    _ranges,
+    _time_origin,
+)
+from surfid.io.session_write import (  # noqa: E402, F401
+    _check_extras,
+    _FlangePoses,
+    _metadata,
+    _topics,
+)
