@@ -172,9 +172,9 @@ def test_explicit_validity_round_trips_even_for_finite_samples(tmp_path, robot, 
 def test_large_log_uses_several_chunks_and_stays_exact(
     tmp_path, robot, rng, monkeypatch
 ):
-    import surfid.io.session_file as sf
+    import surfid.io.session_write as sw  # the writer's constants live there
 
-    monkeypatch.setattr(sf, "CHUNK_BYTES", 64 * 1024)
+    monkeypatch.setattr(sw, "CHUNK_BYTES", 64 * 1024)
     log = make_log(rng, n=3000)
     write_session(
         log,
@@ -243,10 +243,10 @@ def test_every_chunk_is_checksummed_and_damage_is_caught(
 
 
 def test_same_log_gives_the_same_bytes(tmp_path, robot, rng, monkeypatch):
-    import surfid.io.session_file as sf
+    import surfid.io.session_write as sw  # the writer's constants live there
 
-    monkeypatch.setattr(sf, "CHUNK_BYTES", 16 * 1024)  # many chunks in flight
-    monkeypatch.setattr(sf, "FK_BATCH", 300)
+    monkeypatch.setattr(sw, "CHUNK_BYTES", 16 * 1024)  # many chunks in flight
+    monkeypatch.setattr(sw, "FK_BATCH", 300)
     log = make_log(rng, n=3000)
     extra = {"/wrench_contact": (log.t[::5] + 1e-4, np.ones((600, 6)), "sensor")}
     for name in ("a", "b"):
@@ -261,10 +261,10 @@ def test_tf_is_the_kinematics_across_batch_and_chunk_boundaries(
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    import surfid.io.session_file as sf
+    import surfid.io.session_write as sw  # the writer's constants live there
 
-    monkeypatch.setattr(sf, "CHUNK_BYTES", 8 * 1024)  # about 11 samples a chunk
-    monkeypatch.setattr(sf, "FK_BATCH", 37)  # batches straddle the chunks
+    monkeypatch.setattr(sw, "CHUNK_BYTES", 8 * 1024)  # about 11 samples a chunk
+    monkeypatch.setattr(sw, "FK_BATCH", 37)  # batches straddle the chunks
     log = make_log(rng, n=700)  # sample 7 has a NaN joint: no /tf message
     path = tmp_path / "tf.mcap"
     write_session(log, path, robot)
@@ -495,7 +495,7 @@ def test_unrepresentable_stamps_are_rejected(tmp_path, robot, rng):
 def test_failed_write_leaves_the_old_file_and_no_temporary(
     tmp_path, robot, rng, monkeypatch
 ):
-    import surfid.io.session_file as sf
+    import surfid.io.session_write as sw  # the writer's constants live there
 
     target = tmp_path / "keep.mcap"
     target.write_bytes(b"old contents")
@@ -503,7 +503,7 @@ def test_failed_write_leaves_the_old_file_and_no_temporary(
     def boom(*args, **kwargs):
         raise OSError("disk full")
 
-    monkeypatch.setattr(sf, "_write_mcap", boom)
+    monkeypatch.setattr(sw, "_write_mcap", boom)
     with pytest.raises(OSError, match="disk full"):
         write_session(make_log(rng, n=10), target, robot)
     assert target.read_bytes() == b"old contents"
@@ -720,7 +720,7 @@ def test_docs_describe_every_topic_and_metadata_record():
 
 def test_reads_sessions_with_the_constant_transforms_on_tf(tmp_path, robot, rng):
     # files written before /tf_static existed repeat all three edges in every /tf
-    import surfid.io.session_file as sf
+    import surfid.io.session_write as sf
     from surfid.io.mcap_records import Topic, _tf_layout, pose7
 
     log = make_log(rng, n=50)
