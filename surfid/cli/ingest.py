@@ -138,6 +138,7 @@ def ingest(
     )
     from surfid.io import read_log
     from surfid.io.session_file import write_session
+    from surfid.io.session_stream import SessionStream, streaming
 
     quiet = quiet or bool((ctx.find_root().params or {}).get("quiet"))
     _check_format(fmt)
@@ -153,8 +154,12 @@ def ingest(
     temps: list[Path] = []  # every temporary name handed out, removed on failure
     try:
         for src in inputs:
+            # the session's chunks are made while the log is parsed (Exc_handler
+            # logs), and used if the run is exactly what was read
+            stream = SessionStream(robot, extra=contact_extra(robot))
             try:
-                runs = read_log(src, robot, format=fmt, options=options)
+                with streaming(stream):
+                    runs = read_log(src, robot, format=fmt, options=options)
             except SurfidError:
                 raise
             except (OSError, ValueError) as err:
@@ -180,8 +185,7 @@ def ingest(
                 tmp = temp_path(final, ".ingest")
                 temps.append(tmp)
                 try:
-                    write_session(log, tmp, robot, options=options,
-                                  extra_topics=contact_topic(log, robot))
+                    write_session(log, tmp, robot, options=options, stream=stream)
                 except SurfidError:
                     raise
                 except OSError as err:
@@ -435,14 +439,31 @@ def contact_topic(log, robot) -> dict:
     """The gravity-compensated contact wrench as the session's ``/wrench_contact`` topic.
 
     Uses the payload of the robot description (recorded in the session's
-    ``robot`` metadata); samples with NaN/Inf stay NaN.
+    ``robot`` metadata); samples with NaN/Inf stay NaN. Computed in blocks of
+    :data:`surfid.io.session_stream.EXTRA_BLOCK` samples, as the streaming
+    writer computes it.
     """
+    from surfid.io.session_stream import SessionStream
+
+    return SessionStream(robot, extra=contact_extra(robot)).extra_topics(log)
+
+
+def contact_extra(robot):
+    """``("/wrench_contact", "sensor", fn)``: the extra topic of a session, for
+    :class:`~surfid.io.session_stream.SessionStream`."""
+    import functools
+
+    return "/wrench_contact", "sensor", functools.partial(_contact_rows, robot)
+
+
+def _contact_rows(robot, q, wrench):
+    """Contact wrench of rows (q, wrench); NaN where a value is not finite."""
     import numpy as np
 
     from surfid.wrench.gravity import compensate_gravity
 
-    w = np.full(log.wrench.shape, np.nan)
-    ok = np.isfinite(log.q).all(axis=1) & np.isfinite(log.wrench).all(axis=1)
+    w = np.full(wrench.shape, np.nan)
+    ok = np.isfinite(q).all(axis=1) & np.isfinite(wrench).all(axis=1)
     if ok.any():
-        w[ok] = compensate_gravity(robot, log.q[ok], log.wrench[ok])
-    return {"/wrench_contact": (log.t, w, "sensor")}
+        w[ok] = compensate_gravity(robot, q[ok], wrench[ok])
+    return w

@@ -12,12 +12,18 @@ Each format lives in its own module of :mod:`surfid.io` and exposes
 - optionally ``write(log: ProbeLog, path: Path, robot: RobotModel) -> None``,
   the inverse of ``read`` (the simulator writes through it).
 
+A reader that parses in chunks may feed the rows it has converted to
+:data:`ROWS_OBSERVER` (``start(meta, fields)`` once, ``feed(arrays, n)`` after
+each chunk): ``surfid ingest`` builds the session's chunks meanwhile
+(:mod:`surfid.io.session_stream`). Feeding changes nothing of the reading.
+
 :class:`LogReader` states this as a Protocol. Readers raise
 :class:`~surfid.errors.LogFormatError` naming the file and line.
 """
 
 from __future__ import annotations
 
+import contextvars
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Protocol, runtime_checkable
@@ -26,6 +32,10 @@ from surfid.io.records import ProbeLog
 from surfid.robot.model import RobotModel
 
 TimeRepair = Literal["error", "split", "repair"]
+
+ROWS_OBSERVER: contextvars.ContextVar = contextvars.ContextVar("surfid_rows_observer",
+                                                              default=None)
+"""Who wants the rows a reader converts while it reads (see the module docstring)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from surfid._files import atomic_writer
 from surfid.errors import LogFormatError
-from surfid.io.base import ReadOptions
+from surfid.io.base import ROWS_OBSERVER, ReadOptions
 from surfid.io.records import Note, ProbeLog
 from surfid.io.runs import Locator, build_logs, nominal_period
 from surfid.io.text import (
@@ -746,6 +746,9 @@ def read(
         capacity = int(size / per_line * 1.05) + 16
     sink = _Sink(layout, capacity)
     convert = _Converter.of(layout, robot)
+    observer = ROWS_OBSERVER.get()  # surfid ingest: session chunks made meanwhile
+    if observer is not None:
+        observer.start(header.meta, tuple(layout.groups))
     tracker = BadLineTracker(name, options.skip_bad_lines)
     if header.get("columns") is None:
         tracker.hint += (
@@ -764,6 +767,8 @@ def read(
             last = None if last is None else last + offset
         tracker.feed(bad, last)
         sink.put(columns, lines, convert)
+        if observer is not None:
+            observer.feed({"t": sink.t, **sink.cols}, sink.n)
         if last is not None:
             last_data = last
         offset += n_lines

@@ -166,7 +166,6 @@ class ChunkBlob:
     packed_len: int
     usize: int
     nbytes: int
-    crc: int | None = None  # CRC-32 of the parts, when computed ahead
 
 
 class ChunkBuilder:
@@ -396,17 +395,19 @@ class ChunkBuilder:
             pos += len(rec)
         return ChunkBlob(parts, t0, t1, chunk_len, offsets, len(packed), int(data.nbytes), pos)
 
-    def emit(self, out: _Sink, blob: ChunkBlob) -> None:
-        """Write ``blob`` at the current position and make its chunk index entry."""
+    def emit(self, out: _Sink, blob: ChunkBlob, *, checksum: bool = True) -> None:
+        """Write ``blob`` at the current position and make its chunk index entry.
+
+        ``checksum=False``: the data CRC is not updated (the caller combines
+        the CRC it computed ahead, :func:`crc32_combine`).
+        """
         chunk_start = out.pos
-        if blob.crc is None:
-            for part in blob.parts:
+        for part in blob.parts:
+            if checksum:
                 out.write(part)
-        else:
-            for part in blob.parts:
+            else:
                 out.f.write(part)
-            out.crc = crc32_combine(out.crc, blob.crc, blob.nbytes)
-            out.pos += blob.nbytes
+                out.pos += len(part)
         self.chunk_indexes.append(
             _record(
                 8,

@@ -53,6 +53,7 @@ from surfid.robot.model import RobotModel
 
 if TYPE_CHECKING:
     from surfid.io.base import ReadOptions
+    from surfid.io.session_stream import SessionStream
 
 # ---------------------------------------------------------------------------
 # Writing
@@ -66,6 +67,7 @@ def write_session(
     extra_topics: Mapping[str, WrenchSeries | tuple] | None = None,
     options: ReadOptions | None = None,
     compression: str = "zstd",
+    stream: SessionStream | None = None,
 ) -> None:
     """Write ``log`` as a session file (ROS 2 MCAP), atomically.
 
@@ -86,6 +88,11 @@ def write_session(
         Reader options used to read the source, recorded in ``source``.
     compression : {"zstd", "lz4", ""}
         Chunk compression.
+    stream : SessionStream, optional
+        The chunks made while ``log`` was read (``surfid ingest``,
+        :mod:`surfid.io.session_stream`), with its extra topic; used when
+        ``log`` is exactly what was streamed, else the file is written from
+        ``log`` as without it. The bytes are the same either way.
 
     Raises
     ------
@@ -112,6 +119,17 @@ def write_session(
         raise ValueError(
             f"compression: expected 'zstd', 'lz4' or '', got {compression!r}"
         )
+    if stream is not None:
+        if extra_topics is not None:
+            raise ValueError("extra_topics: give them or a stream, not both")
+        if log.n and compression == stream.compression and stream.robot is robot:
+            t_min = float(log.t.min())
+            origin, rule = _time_origin(log.meta, t_min)
+            names = [stream.extra[0]] if stream.extra else []
+            meta_records = _metadata(log, robot, options, origin, rule, names)
+            if stream.write(log, path, meta_records):
+                return
+        extra_topics = stream.extra_topics(log)
     extras = _check_extras(extra_topics)
     path = Path(path)
     t_all = [log.t] + [s.t for s in extras.values()]
@@ -179,14 +197,43 @@ def _check_extras(extra_topics) -> dict[str, WrenchSeries]:
 
 
 def _topics(log, robot, rows_main, union, extras, extra_ns) -> list[Topic]:
+    ok = np.all(np.isfinite(log.q), axis=1)
+    q_ok = log.q if ok.all() else log.q[ok]
+    return topic_set(
+        robot,
+        rows_main=rows_main,
+        q=log.q,
+        wrench=log.wrench,
+        q_ref=log.q_ref,
+        qd=log.qd,
+        tau=log.tau,
+        tf_rows=rows_main[ok],
+        tf_poses=_FlangePoses(robot, q_ok),
+        extras=[
+            (name, series.frame_id, np.searchsorted(union, extra_ns[name]), series.wrench)
+            for name, series in extras.items()
+        ],
+    )
+
+
+def topic_set(robot, *, rows_main, q, wrench, q_ref, qd, tau, tf_rows, tf_poses,
+              extras) -> list[Topic]:
+    """The session's topics, in channel order, from their rows and values.
+
+    ``q``, ``wrench``, ``q_ref``, ``qd``, ``tau``: per-sample values (arrays,
+    or objects sliced like them); ``tf_poses``: ``(a, b) -> poses`` of the
+    ``/tf`` messages; ``extras``: ``(topic, frame_id, rows, wrench values)``.
+    One definition for :func:`write_session` and the streaming writer, so
+    both write the same templates and channels.
+    """
     names = tuple(robot.joint_names)
-    n_vel = 6 if log.qd is not None else 0
-    n_eff = 6 if log.tau is not None else 0
-    values = {"position": log.q}
-    if log.qd is not None:
-        values["velocity"] = log.qd
-    if log.tau is not None:
-        values["effort"] = log.tau
+    n_vel = 6 if qd is not None else 0
+    n_eff = 6 if tau is not None else 0
+    values = {"position": q}
+    if qd is not None:
+        values["velocity"] = qd
+    if tau is not None:
+        values["effort"] = tau
     topics = [
         Topic(
             TOPIC_JOINTS,
@@ -200,17 +247,17 @@ def _topics(log, robot, rows_main, union, extras, extra_ns) -> list[Topic]:
             WRENCH_STAMPED,
             _wrench_layout("sensor"),
             rows_main,
-            {"wrench": log.wrench},
+            {"wrench": wrench},
         ),
     ]
-    if log.q_ref is not None:
+    if q_ref is not None:
         topics.append(
             Topic(
                 TOPIC_REFERENCE,
                 JOINT_STATE,
                 _joint_state_layout(names, "", 6, 0, 0),
                 rows_main,
-                {"position": log.q_ref},
+                {"position": q_ref},
             )
         )
     # /tf_static: the two constant transforms, once (latched: transient local);
@@ -220,9 +267,6 @@ def _topics(log, robot, rows_main, union, extras, extra_ns) -> list[Topic]:
         ("flange", "sensor", pose7(robot.sensor.sensor2flange()[None])[0]),
         ("sensor", "tcp", pose7(tcp2sensor(robot)[None])[0]),
     ]
-    ok = np.all(np.isfinite(log.q), axis=1)
-    q_ok = log.q if ok.all() else log.q[ok]
-    flange_poses = _FlangePoses(robot, q_ok)
     topics.insert(
         0,
         Topic(
@@ -241,20 +285,14 @@ def _topics(log, robot, rows_main, union, extras, extra_ns) -> list[Topic]:
             TOPIC_TF,
             TF_MESSAGE,
             _tf_layout([("base", "flange", np.zeros(7))]),
-            rows_main[ok],
-            {"tf0_pose": flange_poses},
+            tf_rows,
+            {"tf0_pose": tf_poses},
             stamps=("tf0",),
         )
     )
-    for name, series in extras.items():
+    for name, frame_id, rows, w in extras:
         topics.append(
-            Topic(
-                name,
-                WRENCH_STAMPED,
-                _wrench_layout(series.frame_id),
-                np.searchsorted(union, extra_ns[name]),
-                {"wrench": series.wrench},
-            )
+            Topic(name, WRENCH_STAMPED, _wrench_layout(frame_id), rows, {"wrench": w})
         )
     return topics
 
