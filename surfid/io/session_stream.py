@@ -259,8 +259,7 @@ class SessionStream:
         except Exception as err:  # a bug here must not break reading: fall back
             self._fail(f"the stream failed ({type(err).__name__}: {err})")
         finally:
-            for fut in pending:
-                fut.cancel()
+            pending.clear()  # the pool has finished them; drop the frames
 
     def _build_ready(self, pool, pending: deque, finish: Callable[[deque], None], *,
                      final: bool) -> None:
@@ -274,14 +273,14 @@ class SessionStream:
         if cb is None:
             return
         step = cb.step
-        block = max(self._fk_batch, EXTRA_BLOCK)
+        blocks = (self._fk_batch, EXTRA_BLOCK)
         while True:
             i = self._next
             a = i * step
             if a >= self._n:
                 return
             b = min(a + step, self._n)
-            if not final and (b < a + step or -(-b // block) * block > self._n):
+            if not final and (b < a + step or any(-(-b // k) * k > self._n for k in blocks)):
                 return  # its last rows, or the blocks they need, are not all read yet
             spans = [((0, 1) if a == 0 else (1, 1)) if k == 0 else (a, b)
                      for k in range(len(self._topics))]
