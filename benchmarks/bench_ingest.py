@@ -1,23 +1,29 @@
-"""Benchmark: ingest a one-hour Exc_handler log and read the session back.
+"""Benchmark: ``surfid ingest`` of a one-hour Exc_handler log, and reading it back.
 
 Usage::
 
-    .venv/bin/python benchmarks/bench_ingest.py [--rows N] [--keep]
+    .venv/bin/python benchmarks/bench_ingest.py [--rows N] [--repeat R] [--keep]
 
 Generates an Exc_handler text log (default 720 000 rows = one hour at 5 ms,
-31 columns, about 200 MB) in a temporary directory and measures
+31 columns, about 200 MB) in a temporary directory and measures, in one run,
+interleaved so that load from other processes hits them alike:
 
 a. the baseline: bare ``pandas.read_csv(path, sep=r"\\s+", comment="%",
    header=None)``;
-b. the whole ingest: ``surfid.io.read_log`` (parse, convert, checks) plus
-   ``surfid.io.session_file.write_session`` (forward kinematics for /tf, CDR,
-   zstd chunks, index, fsync, rename); target <= 2.5 x the baseline. The
-   session of the previous run is deleted before each write, outside the
-   timing, so that every run writes a new file as ``surfid ingest`` does
-   (replacing a 290 MB file costs the file system about 0.1 s more);
+b. ``surfid ingest LOG -o OUT.mcap`` end to end, in this process (the click
+   command: parse, checks, contact wrench, session chunks made while parsing
+   (:mod:`surfid.io.session_stream`), metadata, fsync, rename); target
+   <= 1.5 x the baseline;
+b'. the same without streaming (read, then write the session: what ``surfid
+   ingest`` did before), for comparison; the two sessions must be identical;
 c. reading the session back into arrays: surfid's vectorised path versus
    per-message decoding of the same topics with rosbags and with mcap_ros2;
    target >= 5 x faster than rosbags.
+
+Printed: each run's times and ratios, the median ratio, the CPU seconds of
+each step (on a busy machine the wall time of a step using two cores tends to
+its CPU time) and the load average before and after. No timed assertions:
+the numbers are for reading, the machine may be shared.
 """
 
 from __future__ import annotations
@@ -152,6 +158,35 @@ def read_mcap_ros2(path: Path) -> dict[str, np.ndarray]:
     return {k: np.array(v) for k, v in pos.items()}
 
 
+def ingest_cli(log_path: Path, out: Path) -> None:
+    """``surfid ingest LOG -o OUT --overwrite -q``, in this process."""
+    import contextlib
+    import io
+
+    from surfid.cli import main as cli
+
+    with contextlib.redirect_stdout(io.StringIO()):  # its one summary line
+        cli.main(["ingest", str(log_path), "-o", str(out), "--overwrite", "-q"],
+                 standalone_mode=False)
+
+
+def ingest_plain(log_path: Path, out: Path, robot) -> None:
+    """Read, then write the session (no streaming): the ingest before streaming."""
+    from surfid.cli.ingest import contact_topic
+    from surfid.io import read_log
+    from surfid.io.base import ReadOptions
+    from surfid.io.session_file import write_session
+
+    [log] = read_log(log_path, robot, options=ReadOptions())
+    write_session(log, out, robot, options=ReadOptions(),
+                  extra_topics=contact_topic(log, robot))
+
+
+def load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"{one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} CPUs"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -167,15 +202,15 @@ def main(argv: list[str] | None = None) -> int:
         "--repeat",
         type=int,
         default=3,
-        help="runs of (a), (b) and the fast read; the best is reported (the machine "
-        "may be shared)",
+        help="runs of (a), (b) and (b'); each run's ratios and the medians are "
+        "reported (the machine may be shared)",
     )
     args = ap.parse_args(argv)
 
     import pandas as pd
 
     from surfid.io import read_log
-    from surfid.io.session_file import read_session, write_session
+    from surfid.io.session_file import read_session
     from surfid.robot import load_robot
 
     robot = load_robot("irb2000")
@@ -183,62 +218,59 @@ def main(argv: list[str] | None = None) -> int:
     try:
         log_path = tmp / "exc_1h.txt"
         out = tmp / "exc_1h.mcap"
+        plain = tmp / "exc_1h_plain.mcap"
         dt_gen, _ = timed(generate, log_path, args.rows)
         size = log_path.stat().st_size
-        say(f"surfid benchmark, {os.cpu_count()} CPUs, best of {args.repeat} runs")
+        n = args.rows
+        say(f"surfid ingest benchmark, {args.repeat} interleaved runs; load {load()}")
         say(
-            f"generated {log_path.name}: {args.rows} rows x {len(COLUMNS)} columns, "
+            f"generated {log_path.name}: {n} rows x {len(COLUMNS)} columns, "
             f"{size / 1e6:.1f} MB in {dt_gen:.1f} s"
         )
-        n = args.rows
-
-        reps = max(1, args.repeat)
-        # baseline and ingest interleaved, so that load from other processes on a
-        # shared machine hits both alike; the best run of each is reported, and
-        # every run's ratio. The CPU seconds show how much of the machine each
-        # used: the ingest runs on two threads, so when other jobs take a core its
-        # wall time tends to its CPU time while the one-threaded baseline keeps its
-        # own.
-        best_base = best_ingest = (math.inf,)
-        ratios = []
-        for _ in range(reps):
-            dt, cpu, df = timed_cpu(
+        ingest_cli(log_path, out)  # warm-up: imports, page cache
+        rows = []
+        for k in range(max(1, args.repeat)):
+            dt_b, cpu_b, df = timed_cpu(
                 pd.read_csv, log_path, sep=r"\s+", comment="%", header=None
             )
-            best_base = min(best_base, (dt, cpu))
             if df.shape != (n, len(COLUMNS)):
                 say(f"baseline read {df.shape}, expected {(n, len(COLUMNS))}")
                 return 1
             del df
-            out.unlink(missing_ok=True)
-            t_read, c_read, logs = timed_cpu(read_log, log_path, robot)
-            [log] = logs
-            t_write, c_write, _ = timed_cpu(write_session, log, out, robot)
-            ratios.append((t_read + t_write) / dt)
-            run = (t_read + t_write, c_read + c_write, t_read, t_write)
-            best_ingest = min(best_ingest, run)
-        dt_base, cpu_base = best_base
-        dt_ingest, cpu_ingest, dt_read, dt_write = best_ingest
+            out.unlink(missing_ok=True)  # a new file, as surfid ingest writes
+            dt_i, cpu_i, _ = timed_cpu(ingest_cli, log_path, out)
+            plain.unlink(missing_ok=True)
+            dt_p, cpu_p, _ = timed_cpu(ingest_plain, log_path, plain, robot)
+            rows.append((dt_b, cpu_b, dt_i, cpu_i, dt_p, cpu_p))
+            say(
+                f"  run {k + 1}: (a) read_csv {dt_b:6.2f} s [CPU {cpu_b:5.2f}]  "
+                f"(b) surfid ingest {dt_i:6.2f} s [CPU {cpu_i:5.2f}] = {dt_i / dt_b:.2f} x  "
+                f"(b') without streaming {dt_p:6.2f} s [CPU {cpu_p:5.2f}] = "
+                f"{dt_p / dt_b:.2f} x   load {os.getloadavg()[0]:.2f}"
+            )
+        med = np.median(np.array(rows), axis=0)
+        r_i = float(np.median([r[2] / r[0] for r in rows]))
+        r_p = float(np.median([r[4] / r[0] for r in rows]))
         say(
-            f"(a) pandas.read_csv baseline     {dt_base:7.2f} s  {n / dt_base:12,.0f} "
-            f"rows/s  [CPU {cpu_base:.2f} s]"
-        )
-        ratio = dt_ingest / dt_base
-        say(
-            f"(b) ingest end to end            {dt_ingest:7.2f} s  "
-            f"{n / dt_ingest:12,.0f} rows/s"
-            f"  = {ratio:.2f} x baseline (target <= 2.5) "
-            f"[read_log {dt_read:.2f} s + write_session {dt_write:.2f} s; "
-            f"CPU {cpu_ingest:.2f} s = {cpu_ingest / cpu_base:.2f} x baseline's; "
-            f"session {out.stat().st_size / 1e6:.1f} MB]"
+            f"(a) pandas.read_csv baseline     {med[0]:7.2f} s  {n / med[0]:12,.0f} rows/s"
+            f"  [CPU {med[1]:.2f} s]  (medians of the runs)"
         )
         say(
-            "    ingest / baseline of each run  " + " ".join(f"{r:.2f}" for r in ratios)
+            f"(b) surfid ingest (streaming)    {med[2]:7.2f} s  {n / med[2]:12,.0f} rows/s"
+            f"  = {r_i:.2f} x baseline (median of the runs' ratios; target <= 1.5)"
+            f"  [CPU {med[3]:.2f} s; session {out.stat().st_size / 1e6:.1f} MB]"
         )
+        same = out.read_bytes() == plain.read_bytes()
+        say(
+            f"(b') read, then write            {med[4]:7.2f} s  {n / med[4]:12,.0f} rows/s"
+            f"  = {r_p:.2f} x baseline  [CPU {med[5]:.2f} s]  identical session: {same}"
+        )
+        say(f"    load after {load()}")
+        [log] = read_log(log_path, robot)
 
         n_msgs = n * len(TOPICS)
         dt_fast = math.inf
-        for _ in range(reps):
+        for _ in range(max(1, args.repeat)):
             dt, (back, meta) = timed(read_session, out)
             dt_fast = min(dt_fast, dt)
         ok = np.array_equal(back.q, log.q) and np.array_equal(back.wrench, log.wrench)
