@@ -36,6 +36,7 @@ from surfid._files import atomic_writer
 from surfid._validate import as_wrench
 from surfid.errors import LogFormatError
 from surfid.io.base import ReadOptions
+from surfid.io.exc_chunks import _fast_arrow
 from surfid.io.plog_signals import (
     _force,
     _joints,
@@ -154,6 +155,66 @@ def _parse(path: str, options: ReadOptions) -> _Parsed:
     fallback_lines: list[int] = []
     known: tuple[int, list[bytes], str] | None = None  # signal names, for bad lines
     seen_first = False
+
+    def one_line(line: int, raw: bytes) -> None:
+        """The checks of one line (header, data or bad), as the lab's format says."""
+        nonlocal seen_first, known
+        s = raw.strip()
+        if not s:
+            return
+        if not seen_first:
+            seen_first = True
+            if not s.startswith(b"#"):
+                raise LogFormatError(
+                    "expected a Pålsjö log starting with a '#PALSJO' or '#signal' "
+                    f"header line, found {snippet(raw)}",
+                    path=path,
+                    line=line,
+                )
+        if s.startswith(b"#"):
+            if _header_line(path, line, s, raw, signals, by_bytes, meta):
+                fallback_lines.append(line)
+            return
+        parts = s.split()
+        sig = by_bytes.get(parts[0])
+        if sig is None:
+            # computed once per set of signals, not per bad line (a file of
+            # many declarations and many bad lines must not be quadratic)
+            if known is None or known[0] != len(by_bytes):
+                names = sorted(by_bytes)
+                listing = shorten(", ".join(signals)) or "(none declared)"
+                known = (len(by_bytes), names, listing)
+            _, names, listing = known
+            # a lone word that starts a signal name: a line cut short?
+            k = bisect.bisect_left(names, parts[0])
+            prefix = (
+                len(parts) == 1 and k < len(names) and names[k].startswith(parts[0])
+            )
+            tracker.feed(
+                [
+                    BadLine(
+                        line,
+                        f"unknown signal {snippet(parts[0])}: expected one of "
+                        f"{listing}",
+                        raw,
+                        cut_short=prefix,
+                    )
+                ],
+                line,
+            )
+            return
+        values, bad = check_fields(parts[1:], sig.width, line, raw)
+        if bad is not None:
+            problem = (
+                f"signal {sig.name}: {bad.problem} (t and {sig.width - 1} values)"
+            )
+            tracker.feed([BadLine(line, problem, raw, bad.cut_short)], line)
+            return
+        if tracker.pending is not None:
+            tracker.feed([], line)
+        sig.rows.extend(values)
+        sig.lines.append(line)
+
     for chunk, first in chunks:
         if first == 1:
             if b"\x00" in chunk[:65536]:
@@ -163,62 +224,19 @@ def _parse(path: str, options: ReadOptions) -> _Parsed:
                     line=1,
                 )
             chunk = chunk.removeprefix(b"\xef\xbb\xbf")  # UTF-8 byte order mark
-        for line, raw in iter_lines(chunk, first):
-            s = raw.strip()
-            if not s:
-                continue
-            if not seen_first:
-                seen_first = True
-                if not s.startswith(b"#"):
-                    raise LogFormatError(
-                        "expected a Pålsjö log starting with a '#PALSJO' or '#signal' "
-                        f"header line, found {snippet(raw)}",
-                        path=path,
-                        line=line,
-                    )
-            if s.startswith(b"#"):
-                if _header_line(path, line, s, raw, signals, by_bytes, meta):
-                    fallback_lines.append(line)
-                continue
-            parts = s.split()
-            sig = by_bytes.get(parts[0])
-            if sig is None:
-                # computed once per set of signals, not per bad line (a file of
-                # many declarations and many bad lines must not be quadratic)
-                if known is None or known[0] != len(by_bytes):
-                    names = sorted(by_bytes)
-                    listing = shorten(", ".join(signals)) or "(none declared)"
-                    known = (len(by_bytes), names, listing)
-                _, names, listing = known
-                # a lone word that starts a signal name: a line cut short?
-                k = bisect.bisect_left(names, parts[0])
-                prefix = (
-                    len(parts) == 1 and k < len(names) and names[k].startswith(parts[0])
-                )
-                tracker.feed(
-                    [
-                        BadLine(
-                            line,
-                            f"unknown signal {snippet(parts[0])}: expected one of "
-                            f"{listing}",
-                            raw,
-                            cut_short=prefix,
-                        )
-                    ],
-                    line,
-                )
-                continue
-            values, bad = check_fields(parts[1:], sig.width, line, raw)
-            if bad is not None:
-                problem = (
-                    f"signal {sig.name}: {bad.problem} (t and {sig.width - 1} values)"
-                )
-                tracker.feed([BadLine(line, problem, raw, bad.cut_short)], line)
-                continue
-            if tracker.pending is not None:
-                tracker.feed([], line)
-            sig.rows.extend(values)
-            sig.lines.append(line)
+        # the lines after the chunk's last '#' are usually plain data: parsed
+        # signal by signal at once (_plain_data); otherwise, line by line
+        k = chunk.rfind(b"#")
+        end = -1 if k < 0 else chunk.find(b"\n", k)
+        cut = 0 if k < 0 else (len(chunk) if end < 0 else end + 1)
+        head, tail = chunk[:cut], chunk[cut:]
+        for line, raw in iter_lines(head, first):
+            one_line(line, raw)
+        if tail:
+            tail_first = first + head.count(b"\n")
+            if not (seen_first and _plain_data(tail, tail_first, by_bytes, tracker)):
+                for line, raw in iter_lines(tail, tail_first):
+                    one_line(line, raw)
         for sig in signals.values():
             sig.flush()
     if chunks.size == 0:
@@ -232,6 +250,47 @@ def _parse(path: str, options: ReadOptions) -> _Parsed:
     if note is not None:
         notes.append(note)
     return _Parsed(signals, meta, notes, chunks.sha256)
+
+
+def _plain_data(tail: bytes, first: int, by_bytes: dict[bytes, _Signal],
+                tracker: BadLineTracker) -> bool:
+    """Parse whole lines of plain data at once; False (nothing done) if they are not.
+
+    Plain: every line is a declared signal's name, one space, and that
+    signal's ``t`` and values separated by single spaces, the last line ended.
+    Each signal's lines are then parsed together by pyarrow's CSV reader (the
+    Exc_handler reader's fast path, which accepts a number exactly when
+    :func:`float` does and demands the field count on every line). Anything
+    else (a blank line, a tab, an unknown name, a bad field, a line cut
+    short) and the caller reads the lines one by one, with the usual checks
+    and messages.
+    """
+    if b"\r" in tail or b"\t" in tail or b"(" in tail or not tail.endswith(b"\n"):
+        return False
+    groups: dict[bytes, tuple[list[bytes], list[int]]] = {}
+    for i, ln in enumerate(tail[:-1].split(b"\n")):
+        name, _, rest = ln.partition(b" ")
+        g = groups.get(name)
+        if g is None:
+            if name not in by_bytes:
+                return False
+            g = groups[name] = ([], [])
+        g[0].append(rest)
+        g[1].append(i)
+    parsed = []
+    for name, (rests, idx) in groups.items():
+        sig = by_bytes[name]
+        got = _fast_arrow(b"\n".join(rests) + b"\n", sig.width)
+        if got is None or got[1] != len(rests):
+            return False
+        parsed.append((sig, np.column_stack(got[0]), np.asarray(idx, np.int64) + first))
+    if tracker.pending is not None:
+        tracker.feed([], first)  # a good data line after a bad one, as line by line
+    for sig, rows, lines in parsed:
+        sig.flush()  # the rows read line by line before these
+        sig.parts.append(rows)
+        sig.line_parts.append(lines)
+    return True
 
 
 def _header_line(
