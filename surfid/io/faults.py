@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 
 from surfid.errors import SensorFaultError
 from surfid.io.records import Note, ProbeLog
+from surfid.io.timebase import median
 from surfid.robot.model import RobotModel
 
 __all__ = ["Fault", "FaultLimits", "check_faults", "detect_faults", "fault_notes"]
@@ -142,7 +143,7 @@ def _stretches(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
 def _window(t: NDArray[np.float64], limits: FaultLimits) -> int:
     """Steps per window: ``min_samples``, or ``min_duration`` at the median period."""
     d = np.diff(t)
-    period = float(np.median(d)) if d.size else math.inf
+    period = median(d) if d.size else math.inf
     by_time = math.ceil(limits.min_duration / period) if period > 0 else limits.min_samples
     return max(int(limits.min_samples), min(by_time, 10**9))
 
