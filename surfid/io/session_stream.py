@@ -382,6 +382,10 @@ def streaming(stream: SessionStream | None) -> Iterator[SessionStream | None]:
     token = OBSERVER.set(stream)
     try:
         yield stream
+    except BaseException:
+        if stream is not None:
+            stream._fail("the reading failed")  # the builder skips what is queued
+        raise
     finally:
         OBSERVER.reset(token)
         if stream is not None:

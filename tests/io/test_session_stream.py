@@ -127,6 +127,7 @@ def test_a_failed_read_stops_the_stream(tmp_path, robot, rng, small_chunks):
     with pytest.raises(LogFormatError, match=r"run\.txt:\d+"), streaming(stream):
         read_log(src, robot)
     assert stream._thread is None  # closed, no thread left behind
+    assert stream.reason == "the reading failed"
 
 
 def test_other_formats_are_written_as_always(tmp_path, robot, rng):
