@@ -226,7 +226,8 @@ def test_damaged_elements_are_refused_not_a_segfault(tmp_path, robot, damage):
         data[first + 8 + 8 + 1] |= 0x08  # the complex bit of the array flags
     bad = tmp_path / "damaged.mat"
     bad.write_bytes(bytes(data))
-    code = ("import sys\nfrom surfid.io.mat import _load\nfrom surfid.errors import LogFormatError\n"
+    code = ("import sys\nfrom surfid.io.mat import _load\n"
+            "from surfid.errors import LogFormatError\n"
             "try:\n    _load(sys.argv[1])\nexcept LogFormatError as e:\n    print(e)\n")
     res = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True,
                          timeout=120)
