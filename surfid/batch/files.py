@@ -23,6 +23,7 @@ from surfid._files import (
     NotRegularFileError,
     atomic_write_bytes,
     file_sha256,
+    file_sha256_or_none,
     remove_tree,
     replace_dir,
 )
@@ -41,10 +42,6 @@ __all__ = [
     "robot_sha256",
     "swap_dir",
 ]
-
-
-def file_sha256_or_none(path: str | None) -> str | None:
-    return None if path is None else file_sha256(path)
 
 
 def json_sha256(obj: Any) -> str:
