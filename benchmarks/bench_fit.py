@@ -318,7 +318,8 @@ def robust(seeds: int, sizes: tuple[int, ...]) -> None:
         "   (normal/axis angle, axis position, centre, offset, radius); 'ideal' = an efficient"
     )
     print(
-        "   unbiased estimator with covariance = CRLB (Monte Carlo); targets: median <= 1.3, p90 <= 2.5"
+        "   unbiased estimator with covariance = CRLB (Monte Carlo); "
+        "targets: median <= 1.3, p90 <= 2.5"
     )
     widths = (14, 6, 6, 6, 8, 18, 18, 18, 18, 8)
     print(

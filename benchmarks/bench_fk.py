@@ -37,7 +37,8 @@ def naive_loop(robot, q):
         t = np.eye(4)
         for i in range(6):
             ct, st, ca, sa = math.cos(qk[i]), math.sin(qk[i]), math.cos(al[i]), math.sin(al[i])
-            t = t @ np.array([[ct, -st * ca, st * sa, a[i] * ct], [st, ct * ca, -ct * sa, a[i] * st],
+            t = t @ np.array([[ct, -st * ca, st * sa, a[i] * ct],
+                              [st, ct * ca, -ct * sa, a[i] * st],
                               [0, sa, ca, d[i]], [0, 0, 0, 1.0]])
         out[k] = t
     return out
@@ -75,7 +76,8 @@ def main() -> None:
     print(f"  surfid forward_kinematics : {t_fast:8.3f} s  {n / t_fast / 1e6:7.2f} M poses/s")
     print(f"  surfid, sensor frame S    : {t_sensor:8.3f} s  {n / t_sensor / 1e6:7.2f} M poses/s")
     print(f"  naive batched 4x4 chain   : {t_naive:8.3f} s  {n / t_naive / 1e6:7.2f} M poses/s")
-    print(f"  naive per-sample loop     : {t_loop_full:8.3f} s  {n / t_loop_full / 1e6:7.3f} M poses/s"
+    print(f"  naive per-sample loop     : {t_loop_full:8.3f} s  "
+          f"{n / t_loop_full / 1e6:7.3f} M poses/s"
           f"  (extrapolated from {len(qs)})")
     print(f"  speed-up vs naive batched : {t_naive / t_fast:6.1f}x  (target >= 5x)")
     print(f"  speed-up vs per-sample    : {t_loop_full / t_fast:6.0f}x")

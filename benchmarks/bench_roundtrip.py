@@ -22,7 +22,8 @@ spurious. Printed per true surface:
 each with ``z = error / reported stderr`` (the stderr of the report, i.e.
 inflated for correlated residuals; RMS of the group for vector errors), the
 targets of :mod:`surfid.sim.accuracy` it misses (if any) and, per case, the
-mean distance of the contact points to the true scene and the kind check. ``--points`` also prints the contact-point error statistics
+mean distance of the contact points to the true scene and the kind check. ``--points`` also
+prints the contact-point error statistics
 (signed distance to the truth, normal angle to the true normal).
 """
 
@@ -182,7 +183,8 @@ def _fmt_row(r):
     if not r.get("found"):
         return f"{r['scene']:8s} {r['format']:4s} {r['surface']:12s} {r['true_kind']:8s} NOT FOUND"
     ok = "ok" if r["kind"] == r["true_kind"] else f"WRONG({r['kind']})"
-    s = f"{r['scene']:8s} {r['format']:4s} {r['surface']:12s} {r['true_kind']:8s} {ok:14s} n={r['n']:5d}"
+    s = (f"{r['scene']:8s} {r['format']:4s} {r['surface']:12s} {r['true_kind']:8s} {ok:14s} "
+         f"n={r['n']:5d}")
     e, z = r.get("err", {}), r.get("z", {})
     parts = []
     if "tilt" in e:
@@ -204,7 +206,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=100)
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--points", action="store_true", help="contact-point error statistics")
-    ap.add_argument("--no-bias", action="store_true", help="identify without the bias-drift removal")
+    ap.add_argument("--no-bias", action="store_true",
+                    help="identify without the bias-drift removal")
     args = ap.parse_args()
     robot = load_robot("irb2000")
     cases = []

@@ -1,4 +1,4 @@
-"""Deprecated alias of :mod:`surfid.fit.primitives` (moved there in surfid 0.2; kept for one release).
+"""Deprecated alias of :mod:`surfid.fit.primitives` (moved in surfid 0.2; kept for one release).
 
 ``import surfid.geometry`` still works and warns; import from :mod:`surfid.fit.primitives` instead
 (``docs/architecture.md`` lists where every module went).

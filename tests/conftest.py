@@ -49,7 +49,8 @@ def repo_dir() -> Path:
     return REPO
 
 
-MCAPCHECK_SRC = Path(os.environ.get("MCAPCHECK_SRC", REPO.parent / "shared" / "tools" / "mcapcheck"))
+MCAPCHECK_SRC = Path(os.environ.get("MCAPCHECK_SRC",
+                                    REPO.parent / "shared" / "tools" / "mcapcheck"))
 
 
 def _go() -> str | None:

@@ -67,7 +67,8 @@ def show(robot_name: str, as_json: bool) -> None:
 @robot_opt
 @click.option("--joints", required=True, metavar="Q1,...,Q6", help="Six joint values.")
 @click.option("--deg", is_flag=True, help="Joint values in degrees (default radians).")
-@click.option("--motor", is_flag=True, help="Joint values are motor angles (motor rad, or deg with --deg).")
+@click.option("--motor", is_flag=True,
+              help="Joint values are motor angles (motor rad, or deg with --deg).")
 @click.option("--frame", type=FRAME_CHOICE, default="flange", show_default=True)
 @click.option("--compression", type=float, default=0.0, show_default=True,
               help="Spring compression [mm] for --frame tcp.")
@@ -98,7 +99,8 @@ def fk(robot_name, joints, deg, motor, frame, compression, as_json) -> None:
 
 @robot.command("ik")
 @robot_opt
-@click.option("--position", required=True, metavar="X,Y,Z", help="Target position [mm] (metres with --si).")
+@click.option("--position", required=True, metavar="X,Y,Z",
+              help="Target position [mm] (metres with --si).")
 @click.option("--rotation", metavar="R11,...,R33",
               help="Target rotation matrix, row by row (9 numbers).")
 @click.option("--quaternion", metavar="X,Y,Z,W", help="Target orientation as a quaternion.")
@@ -118,7 +120,10 @@ def ik(robot_name, position, rotation, quaternion, frame, compression, config_te
     Prints degrees; --json gives radians. Exits non-zero if the pose is
     unreachable or violates a joint limit (the message names the joint).
 
-    Example: surfid robot ik --position 850,100,1585 --quaternion 0,0.92388,0.382683,0 --frame sensor
+    Example:
+
+    \b
+      surfid robot ik --position 850,100,1585 --quaternion 0,0.92388,0.382683,0 --frame sensor
     """
     import numpy as np
 
@@ -158,7 +163,8 @@ def ik(robot_name, position, rotation, quaternion, frame, compression, config_te
             click.echo(json.dumps(rows, indent=2))
         else:
             for r in rows:
-                status = "ok" if r["within_limits"] else ("LIMIT" if r["reachable"] else "unreachable")
+                status = ("ok" if r["within_limits"]
+                          else "LIMIT" if r["reachable"] else "unreachable")
                 qs = "" if r["joints_rad"] is None else ", ".join(
                     f"{x:9.4f}" for x in np.degrees(r["joints_rad"]))
                 click.echo(f"{r['config']:<18} {status:<12} {qs}")

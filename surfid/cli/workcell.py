@@ -100,7 +100,11 @@ def workcell(inputs: tuple[str, ...], output: str, robot_name: str, kinds: str,
     same named surface, the most precise is kept. Printed values are in mm
     and degrees; the files hold SI (cell.toml) or RAPID units (mm).
 
-    Example: surfid calibrate workcell run1.txt run2.txt -o cell.toml --nominal scene.toml --rapid cell.mod --ros2 cell_tf.yaml
+    Examples:
+
+    \b
+      surfid calibrate workcell run1.txt run2.txt -o cell.toml --nominal scene.toml
+      surfid calibrate workcell run1.txt -o cell.toml --rapid cell.mod --ros2 cell_tf.yaml
     """
     from surfid.cell.files import cell_toml, rapid_module, ros2_launch_py, ros2_static_yaml
     from surfid.cli.fit import KIND_NAMES

@@ -94,7 +94,11 @@ def test_a_bow_twice_the_floor_is_curved(synth):
     assert chord == pytest.approx(1.0, rel=0.02)
 
 
-def _barrel_band(synth, seed, radius=0.4, barrel=5.0, arc=math.radians(40), width=5e-3,
+ARC_40 = math.radians(40)
+HALF_80 = math.radians(80)
+
+
+def _barrel_band(synth, seed, radius=0.4, barrel=5.0, arc=ARC_40, width=5e-3,
                  n=1000):
     """A drum (radius 0.4 m, axis z) slightly barrelled (r = R - z^2 / (2 barrel)),
     probed along one band round it, 40° of arc and 5 mm wide."""
@@ -329,7 +333,7 @@ def test_options_floor_from_the_robot_or_the_caller(robot):
     assert (b.flatness_tolerance, b.flatness_relative) == (5e-3, 0.01)
 
 
-def _exact_cylinder(radius=1.0, half_angle=math.radians(80), length=1.0, n=800, seed=0):
+def _exact_cylinder(radius=1.0, half_angle=HALF_80, length=1.0, n=800, seed=0):
     """Noise-free points and normals on a cylinder about z (no noise at all)."""
     rng = np.random.default_rng(seed)
     t = rng.uniform(-half_angle, half_angle, n)

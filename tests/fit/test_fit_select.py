@@ -165,7 +165,7 @@ def test_connectivity_splits_coplanar_patches(synth):
     # two coplanar patches 0.3 m apart are two surfaces
     rng = np.random.default_rng(0)
     a = np.column_stack([rng.uniform(0, 0.1, (400, 2)), np.zeros(400)])
-    b = a + [0.4, 0.0, 0.0]
+    b = a + np.array([0.4, 0.0, 0.0])
     pts = np.vstack([a, b]) + rng.normal(0, 3e-4, (800, 3))
     nrm = synth.rotate_normals(np.tile([0, 0, 1.0], (800, 1)), synth.SIGMA_N, rng)
     fits = extract_surfaces(

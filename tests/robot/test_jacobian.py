@@ -93,6 +93,7 @@ def test_geometric_jacobian_by_finite_differences():
             t1 = forward_kinematics(ROBOT, q + dq, "tcp")
             v = (t1[:3, 3] - t0[:3, 3]) / (2 * eps)
             dr = t1[:3, :3] @ t0[:3, :3].T
-            w = np.array([dr[2, 1] - dr[1, 2], dr[0, 2] - dr[2, 0], dr[1, 0] - dr[0, 1]]) / (4 * eps)
+            w = np.array([dr[2, 1] - dr[1, 2], dr[0, 2] - dr[2, 0],
+                          dr[1, 0] - dr[0, 1]]) / (4 * eps)
             assert_allclose(j[:3, k], v, atol=1e-6)
             assert_allclose(j[3:, k], w, atol=1e-6)
