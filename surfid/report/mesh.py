@@ -8,14 +8,16 @@
 - ``surfaces.ply`` and ``surfaces.stl``: the same triangles in one mesh (PLY
   with a per-face colour per surface);
 - ``contacts.ply``: the contact points with their measured normals and a
-  colour per surface (open3d);
+  colour per surface (binary little-endian PLY written here with numpy: ``double``
+  x, y, z, nx, ny, nz and ``uchar`` red, green, blue, the layout open3d writes);
 - ``contacts_mesh.ply``: a ball-pivoting reconstruction of densely probed
   areas (open3d), written only when the points cover an area rather than
   lying along probing paths.
 
-Units are metres in the robot base frame. open3d needs the system library
-``libusb-1.0``; if it cannot be loaded :func:`import_open3d` raises
-:class:`Open3DUnavailableError` saying what to install.
+Units are metres in the robot base frame. Only ``contacts_mesh.ply`` needs open3d,
+and it is imported only when the points do cover an area (the density test is
+numpy); open3d needs the system library ``libusb-1.0``; if it cannot be loaded
+:func:`import_open3d` raises :class:`Open3DUnavailableError` saying what to install.
 """
 
 from __future__ import annotations
@@ -70,7 +72,7 @@ def import_open3d():
                     "library libusb-1.0 (`apt-get install libusb-1.0-0`)")
         raise Open3DUnavailableError(
             f"open3d cannot be loaded ({detail}); {hint}. It is needed to write "
-            "contacts.ply and contacts_mesh.ply."
+            "contacts_mesh.ply."
         ) from err
     return open3d
 
@@ -117,22 +119,24 @@ def write_surfaces(outdir: str | Path, data: FitData,
     list of Path
         The files written.
     """
-    import trimesh
+    from surfid._files import atomic_write_bytes
 
     outdir = Path(outdir)
     meshes = surface_meshes(data, report)
     if not meshes:
         return []
+    import trimesh  # already loaded: the primitives' meshes are trimesh objects
+
     scene = trimesh.Scene()
     for name, mesh in meshes:
         scene.add_geometry(mesh, node_name=name, geom_name=name)
     glb = outdir / "surfaces.glb"
-    glb.write_bytes(scene.export(file_type="glb"))
+    atomic_write_bytes(glb, scene.export(file_type="glb"))
     merged = trimesh.util.concatenate([m for _, m in meshes])
     ply = outdir / "surfaces.ply"
-    ply.write_bytes(merged.export(file_type="ply", encoding="binary"))
+    atomic_write_bytes(ply, merged.export(file_type="ply", encoding="binary"))
     stl = outdir / "surfaces.stl"
-    stl.write_bytes(merged.export(file_type="stl"))
+    atomic_write_bytes(stl, merged.export(file_type="stl"))
     return [glb, ply, stl]
 
 
@@ -157,7 +161,61 @@ MIN_AREA_RATIO = 0.3
 """Smallest median local 2nd/1st singular-value ratio for a 'densely probed area'."""
 
 
-def write_contacts(outdir: str | Path, data: FitData, *, mesh: bool = True) -> tuple[list[Path], list[str]]:
+def _colours_u8(labels: NDArray[np.int64]) -> NDArray[np.uint8]:
+    """RGB bytes of every point's surface colour, rounded as open3d writes them."""
+    table = np.array([UNASSIGNED, *PALETTE], dtype=np.float64)
+    lab = np.asarray(labels, dtype=np.int64)
+    idx = np.where(lab < 0, 0, lab % len(PALETTE) + 1)
+    return np.round(np.clip(table[idx], 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+def point_cloud_ply(points: NDArray[np.float64], normals: NDArray[np.float64],
+                    rgb: NDArray[np.uint8]) -> bytes:
+    """Binary little-endian PLY of points with normals and colours.
+
+    Vertex properties ``double x, y, z, nx, ny, nz`` and ``uchar red, green,
+    blue`` (open3d's own layout, so every reader open3d's files work with
+    reads it).
+    """
+    p = np.asarray(points, dtype="<f8").reshape(-1, 3)
+    rec = np.empty(p.shape[0], dtype=[("p", "<f8", (3,)), ("n", "<f8", (3,)),
+                                      ("c", "u1", (3,))])
+    rec["p"] = p
+    rec["n"] = np.asarray(normals, dtype="<f8").reshape(-1, 3)
+    rec["c"] = np.asarray(rgb, dtype=np.uint8).reshape(-1, 3)
+    header = ("ply\nformat binary_little_endian 1.0\ncomment Created by surfid\n"
+              f"element vertex {p.shape[0]}\n"
+              + "".join(f"property double {a}\n" for a in ("x", "y", "z", "nx", "ny", "nz"))
+              + "property uchar red\nproperty uchar green\nproperty uchar blue\n"
+              "end_header\n")
+    return header.encode("ascii") + rec.tobytes()
+
+
+def voxel_down_sample(points: NDArray[np.float64], voxel: float) -> NDArray[np.float64]:
+    """Mean of the points in each cube of side ``voxel`` (open3d's ``voxel_down_sample``).
+
+    The grid starts half a voxel below the points' minimum, as open3d's does;
+    the cells come out in lexicographic order of their indices.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if p.shape[0] == 0:
+        return p.copy()
+    lo = p.min(axis=0) - 0.5 * voxel
+    keys = np.floor((p - lo) / voxel).astype(np.int64)
+    dims = keys.max(axis=0) + 1
+    if float(np.prod(dims.astype(np.float64))) < 2.0**62:  # one int64 key per cell
+        flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+        _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    else:
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    sums = np.stack([np.bincount(inverse, weights=p[:, k], minlength=counts.size)
+                     for k in range(3)], axis=1)
+    return sums / counts[:, None]
+
+
+def write_contacts(outdir: str | Path, data: FitData, *,
+                   mesh: bool = True) -> tuple[list[Path], list[str]]:
     """Write ``contacts.ply`` (points, normals, colours) and maybe ``contacts_mesh.ply``.
 
     Parameters
@@ -179,21 +237,17 @@ def write_contacts(outdir: str | Path, data: FitData, *, mesh: bool = True) -> t
     Raises
     ------
     Open3DUnavailableError
-        If open3d cannot be loaded.
+        If the points cover an area (``contacts_mesh.ply`` is due) and open3d
+        cannot be loaded.
     """
+    from surfid._files import atomic_write_bytes
+
     outdir = Path(outdir)
-    p = np.array(data.points_base, dtype=np.float64)  # open3d needs writeable copies
+    p = np.asarray(data.points_base, dtype=np.float64)
     if p.shape[0] == 0:
         return [], ["contacts.ply not written: no contact points"]
-    o3d = import_open3d()
-    pcd = o3d.geometry.PointCloud()
-    pcd.points = o3d.utility.Vector3dVector(p)
-    pcd.normals = o3d.utility.Vector3dVector(np.array(data.normals_base, dtype=np.float64))
-    lab = data.labels
-    pcd.colors = o3d.utility.Vector3dVector(np.array([colour(int(i)) for i in lab]))
     path = outdir / "contacts.ply"
-    if not o3d.io.write_point_cloud(str(path), pcd, write_ascii=False):
-        raise SurfidError(f"{path}: open3d could not write the point cloud")
+    atomic_write_bytes(path, point_cloud_ply(p, data.normals_base, _colours_u8(data.labels)))
     files, skipped = [path], []
     if not mesh:
         return files, skipped
@@ -202,26 +256,42 @@ def write_contacts(outdir: str | Path, data: FitData, *, mesh: bool = True) -> t
                        f"need at least {MIN_MESH_POINTS} for a surface reconstruction")
         return files, skipped
     # thin dense runs of samples along the path before judging the density
-    down = pcd.voxel_down_sample(_voxel(p))
-    dp = np.asarray(down.points)
+    voxel = _voxel(p)
+    dp = voxel_down_sample(p, voxel)
     ratio = _surface_like(dp) if dp.shape[0] >= 12 else 0.0
     if ratio < MIN_AREA_RATIO:
         skipped.append(
             "contacts_mesh.ply skipped: the contact points lie along probing paths, not "
             f"over a densely probed area (local spread ratio {ratio:.2f} < {MIN_AREA_RATIO})")
         return files, skipped
+    mpath = _ball_pivoting(outdir, p, np.array(data.normals_base, dtype=np.float64),
+                           np.array([colour(int(i)) for i in data.labels]), voxel)
+    if mpath is None:
+        skipped.append("contacts_mesh.ply skipped: ball pivoting produced no triangles")
+        return files, skipped
+    files.append(mpath)
+    return files, skipped
+
+
+def _ball_pivoting(outdir: Path, p: NDArray[np.float64], normals: NDArray[np.float64],
+                   colours: NDArray[np.float64], voxel: float) -> Path | None:
+    """``contacts_mesh.ply`` by open3d's ball pivoting on the thinned points, or None."""
+    o3d = import_open3d()
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(np.array(p, dtype=np.float64))  # writeable copies
+    pcd.normals = o3d.utility.Vector3dVector(normals)
+    pcd.colors = o3d.utility.Vector3dVector(colours)
+    down = pcd.voxel_down_sample(voxel)
     dist = np.asarray(down.compute_nearest_neighbor_distance())
     r = float(np.median(dist))
     radii = o3d.utility.DoubleVector([1.5 * r, 3.0 * r, 6.0 * r])
     tri = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(down, radii)
     if len(tri.triangles) == 0:
-        skipped.append("contacts_mesh.ply skipped: ball pivoting produced no triangles")
-        return files, skipped
+        return None
     mpath = outdir / "contacts_mesh.ply"
     if not o3d.io.write_triangle_mesh(str(mpath), tri, write_ascii=False):
         raise SurfidError(f"{mpath}: open3d could not write the mesh")
-    files.append(mpath)
-    return files, skipped
+    return mpath
 
 
 def _voxel(p: NDArray[np.float64]) -> float:

@@ -138,5 +138,77 @@ def test_open3d_oserror_names_libusb(monkeypatch):
 
     monkeypatch.delitem(sys.modules, "open3d", raising=False)
     monkeypatch.setattr(builtins, "__import__", fake)
-    with pytest.raises(Open3DUnavailableError, match=r"libusb-1\.0\.so\.0.*apt-get install libusb-1\.0-0"):
+    with pytest.raises(Open3DUnavailableError,
+                       match=r"libusb-1\.0\.so\.0.*apt-get install libusb-1\.0-0"):
         import_open3d()
+
+
+def _cloud(seed: int, n: int = 2000):
+    rng = np.random.default_rng(seed)
+    pts = rng.normal(size=(n, 3)) * [0.05, 0.02, 0.001] + [0.6, -0.1, 0.9]
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    rgb = rng.integers(0, 256, size=(n, 3)).astype(np.uint8)
+    return pts, nrm, rgb
+
+
+def test_contacts_ply_bytes_are_those_open3d_writes(tmp_path):
+    import open3d as o3d
+
+    from surfid.report.mesh import point_cloud_ply
+
+    pts, nrm, rgb = _cloud(3)
+    mine = point_cloud_ply(pts, nrm, rgb)
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(pts)
+    pcd.normals = o3d.utility.Vector3dVector(nrm)
+    pcd.colors = o3d.utility.Vector3dVector(rgb / 255.0)
+    ref = tmp_path / "ref.ply"
+    assert o3d.io.write_point_cloud(str(ref), pcd, write_ascii=False)
+    theirs = ref.read_bytes()
+
+    def split(b):
+        i = b.index(b"end_header\n") + len(b"end_header\n")
+        lines = [ln for ln in b[:i].split(b"\n") if not ln.startswith(b"comment")]
+        return lines, b[i:]
+
+    assert split(mine) == split(theirs)
+    # and readers take it: open3d and trimesh
+    path = tmp_path / "mine.ply"
+    path.write_bytes(mine)
+    back = o3d.io.read_point_cloud(str(path))
+    np.testing.assert_array_equal(np.asarray(back.points), pts)
+    np.testing.assert_array_equal(np.asarray(back.normals), nrm)
+    np.testing.assert_allclose(np.asarray(back.colors) * 255.0, rgb, atol=1e-9)
+    import trimesh
+
+    cloud = trimesh.load(path)
+    np.testing.assert_array_equal(np.asarray(cloud.vertices), pts)
+
+
+@pytest.mark.parametrize("seed, voxel", [(0, 0.004), (1, 0.0005), (2, 0.03)])
+def test_voxel_down_sample_agrees_with_open3d(seed, voxel):
+    import open3d as o3d
+
+    from surfid.report.mesh import voxel_down_sample
+
+    pts, _, _ = _cloud(seed)
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(pts)
+    ref = np.asarray(pcd.voxel_down_sample(voxel).points)
+    got = voxel_down_sample(pts, voxel)
+    assert got.shape == ref.shape
+    order = lambda a: a[np.lexsort(a.T[::-1])]  # noqa: E731  (open3d's order is a hash map's)
+    np.testing.assert_allclose(order(got), order(ref), rtol=0, atol=1e-15)
+
+
+def test_contacts_ply_along_paths_needs_no_open3d(fitted, tmp_path, monkeypatch):
+    from surfid.report.mesh import write_contacts
+
+    result, _report, _ = fitted
+    monkeypatch.setitem(sys.modules, "open3d", None)  # `import open3d` would raise
+    files, skipped = write_contacts(tmp_path, result.data)
+    assert [f.name for f in files] == ["contacts.ply"]
+    assert skipped and "probing paths" in skipped[0]
+    assert (tmp_path / "contacts.ply").read_bytes() == (
+        result.outdir / "contacts.ply").read_bytes()
