@@ -7,15 +7,15 @@ interactive 3-D view of the TCP path, the contact points and the fitted
 primitives (a small canvas viewer written here in vanilla JavaScript:
 orthographic projection, drag to rotate, shift-drag to pan, wheel to zoom,
 double-click to reset), residual histograms and normal-deviation plots per
-surface, and the provenance with every warning. Plots are matplotlib (Agg)
-PNGs embedded as base64; nothing is loaded from the network.
+surface, and the provenance with every warning. The plots are inline SVG drawn
+here from the same arrays (long time series thinned to what the pixels show,
+:func:`envelope`); nothing is loaded from the network and no plotting library
+is needed.
 """
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 import json
 import math
 from collections.abc import Mapping
@@ -143,82 +143,312 @@ def wireframes(model, points: NDArray[np.float64], *, k: int = 48) -> list[list[
 # plots
 
 
-def _png(fig) -> str:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+PLOT_DPI = 96
+"""Pixels per inch of the plots' nominal size (a 9-inch plot is 864 px wide)."""
 
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=96)
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+_C = {"C0": "#1f77b4", "C1": "#ff7f0e", "C2": "#2ca02c", "C3": "#d62728", "raw": "#bfbfbf"}
+_MINUS = "\u2212"
 
 
-def _figure(w: float, h: float):
-    from matplotlib.figure import Figure
+def _hex(rgb) -> str:
+    return "#" + "".join(f"{int(round(255 * float(c))):02x}" for c in rgb[:3])
 
-    return Figure(figsize=(w, h), layout="constrained")
+
+def _num(v: float) -> str:
+    """Pixel coordinate, one decimal (deterministic text)."""
+    text = f"{v:.1f}"
+    return "0.0" if text == "-0.0" else text
+
+
+def nice_ticks(lo: float, hi: float, target: int = 6) -> tuple[list[float], int]:
+    """Round tick values (1, 2, 2.5 or 5 x 10^k apart) covering ``[lo, hi]``; and decimals."""
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        return [lo], 0
+    raw = (hi - lo) / max(target, 1)
+    e = math.floor(math.log10(raw))
+    m = next(m for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * 10.0**e >= raw * (1 - 1e-9))
+    if m == 10.0:
+        m, e = 1.0, e + 1
+    step = m * 10.0**e
+    k0, k1 = math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9)
+    decimals = max(0, -e + (1 if m == 2.5 else 0))
+    return [k * step for k in range(k0, k1 + 1)], decimals
+
+
+def _tick_label(v: float, decimals: int) -> str:
+    text = f"{v:.{decimals}f}"
+    if float(text) == 0.0:
+        text = text.lstrip("-")
+    return text.replace("-", _MINUS)
+
+
+def _limits(lo: float, hi: float, margin: float = 0.05) -> tuple[float, float]:
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return 0.0, 1.0
+    if hi <= lo:
+        pad = max(abs(lo) * 0.05, 1e-9)
+        return lo - pad, hi + pad
+    pad = (hi - lo) * margin
+    return lo - pad, hi + pad
+
+
+def envelope(x: NDArray[np.float64], y: NDArray[np.float64], lo: float, hi: float,
+             columns: int) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+    """Polylines of ``y(x)`` that look the same as all samples at ``columns`` pixels.
+
+    Non-finite samples break the line (as matplotlib draws them). Where a piece
+    has more than four samples per pixel column, it keeps each column's first,
+    lowest, highest and last sample (M4 decimation: the drawn line touches the
+    same pixels). ``x`` must increase within each piece.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    idx = np.flatnonzero(np.isfinite(x) & np.isfinite(y))
+    if idx.size == 0:
+        return []
+    pieces = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    scale = columns / (hi - lo) if hi > lo else 0.0
+    out = []
+    for sel in pieces:
+        xs, ys = x[sel], y[sel]
+        if xs.size > 4 * columns and scale > 0.0:
+            b = np.floor((xs - lo) * scale).astype(np.int64)
+            if np.all(np.diff(b) >= 0):
+                first = np.flatnonzero(np.r_[True, b[1:] != b[:-1]])
+                last = np.r_[first[1:], b.size] - 1
+                order = np.lexsort((ys, b))  # by column, then by value
+                keep = np.unique(np.concatenate([first, last, order[first], order[last]]))
+                xs, ys = xs[keep], ys[keep]
+        out.append((xs, ys))
+    return out
+
+
+class _Axes:
+    """One plot box of an SVG figure: data limits and the mapping to pixels."""
+
+    def __init__(self, box: tuple[float, float, float, float], xlim, ylim) -> None:
+        self.x0, self.y0, self.x1, self.y1 = box  # pixels: left, top, right, bottom
+        self.xlim = (float(xlim[0]), float(xlim[1]))
+        self.ylim = (float(ylim[0]), float(ylim[1]))
+        self.parts: list[str] = []
+        self.overlay: list[str] = []
+        self.legend: list[tuple[str, str, str]] = []  # (label, kind, style)
+
+    def px(self, x) -> NDArray[np.float64]:
+        a, b = self.xlim
+        return self.x0 + (np.asarray(x, dtype=np.float64) - a) * (self.x1 - self.x0) / (b - a)
+
+    def py(self, y) -> NDArray[np.float64]:
+        a, b = self.ylim
+        return self.y1 - (np.asarray(y, dtype=np.float64) - a) * (self.y1 - self.y0) / (b - a)
+
+    def _d(self, xs, ys) -> str:
+        px = (np.round(self.px(xs), 1) + 0.0).tolist()  # + 0.0: no "-0.0"
+        py = (np.round(self.py(ys), 1) + 0.0).tolist()
+        pts = [f"{u:.1f},{v:.1f}" for u, v in zip(px, py, strict=True)]
+        return "M" + "L".join(pts) if pts else ""
+
+    def line(self, x, y, colour: str, width: float, label: str | None = None,
+             dash: str = "") -> None:
+        pieces = envelope(x, y, *self.xlim, int(self.x1 - self.x0))
+        d = "".join(self._d(xs, ys) for xs, ys in pieces)
+        style = f' stroke-dasharray="{dash}"' if dash else ""
+        self.parts.append(f'<path class="series" d="{d}" fill="none" stroke="{colour}" '
+                          f'stroke-width="{width}" stroke-linejoin="round"{style}/>')
+        if label:
+            self.legend.append((label, "line", f'stroke="{colour}" stroke-width="{max(width, 1.2)}"'
+                                f"{style}"))
+
+    def hline(self, y: float, colour: str, width: float, dash: str, label: str) -> None:
+        self.line(np.array(self.xlim), np.array([y, y]), colour, width, label, dash)
+
+    def spans(self, intervals, colour: str, opacity: float, label: str | None) -> None:
+        """Shaded x-intervals over the full height."""
+        cells = []
+        for t0, t1 in intervals:
+            a, b = float(self.px(max(t0, self.xlim[0]))), float(self.px(min(t1, self.xlim[1])))
+            if b > a:
+                cells.append(f"M{_num(a)},{_num(self.y0)}H{_num(b)}V{_num(self.y1)}H{_num(a)}Z")
+        if not cells:
+            return
+        # under the lines, as matplotlib draws patches
+        self.parts.insert(0, f'<path class="spans" d="{"".join(cells)}" fill="{colour}" '
+                          f'fill-opacity="{opacity}"/>')
+        if label:
+            self.legend.append((label, "patch", f'fill="{colour}" fill-opacity="{opacity}"'))
+
+    def bars(self, edges, counts, colour: str) -> None:
+        """A histogram: one bar per bin from zero."""
+        e = np.asarray(edges, dtype=np.float64)
+        xs, y0 = self.px(e), float(self.py(0.0))
+        ys = self.py(np.asarray(counts, dtype=np.float64))
+        cells = [f"M{_num(xs[i])},{_num(y0)}V{_num(ys[i])}H{_num(xs[i + 1])}V{_num(y0)}Z"
+                 for i in range(len(counts)) if counts[i] > 0]
+        self.parts.append(f'<path class="series bars" d="{"".join(cells)}" fill="{colour}"/>')
+
+    def dots(self, x, y, colour: str, size: float = 1.6) -> None:
+        """Markers of ``size`` px, one per distinct half pixel."""
+        ok = np.isfinite(x) & np.isfinite(y)
+        px = np.round(self.px(np.asarray(x)[ok]) * 2.0) / 2.0
+        py = np.round(self.py(np.asarray(y)[ok]) * 2.0) / 2.0
+        cells = np.unique(np.stack([px, py], axis=1), axis=0) if px.size else np.zeros((0, 2))
+        corner = (np.round(cells - size / 2.0, 1) + 0.0).tolist()
+        d = "".join(f"M{u:.1f},{v:.1f}h{size}v{size}h-{size}Z" for u, v in corner)
+        self.parts.append(f'<path class="series dots" d="{d}" fill="{colour}"/>')
+
+    def render(self, *, xlabel: str = "", ylabel: str = "", title: str = "",
+               title_loc: str = "left", legend_cols: int = 0) -> str:
+        x0, y0, x1, y1 = self.x0, self.y0, self.x1, self.y1
+        out = [f'<g class="axes" data-box="{_num(x0)} {_num(y0)} {_num(x1)} {_num(y1)}" '
+               f'data-xlim="{self.xlim[0]!r} {self.xlim[1]!r}" '
+               f'data-ylim="{self.ylim[0]!r} {self.ylim[1]!r}">']
+        grid, ticks, labels = [], [], []
+        xt, xd = nice_ticks(*self.xlim)
+        for v in xt:
+            u = _num(float(self.px(v)))
+            grid.append(f"M{u},{_num(y0)}V{_num(y1)}")
+            ticks.append(f"M{u},{_num(y1)}v4")
+            labels.append(f'<text x="{u}" y="{_num(y1 + 15)}" text-anchor="middle">'
+                          f"{_tick_label(v, xd)}</text>")
+        yt, yd = nice_ticks(*self.ylim)
+        for v in yt:
+            w = _num(float(self.py(v)))
+            grid.append(f"M{_num(x0)},{w}H{_num(x1)}")
+            ticks.append(f"M{_num(x0)},{w}h-4")
+            labels.append(f'<text x="{_num(x0 - 6)}" y="{_num(float(w) + 3.5)}" '
+                          f'text-anchor="end">{_tick_label(v, yd)}</text>')
+        clip = f"clip{id(self) % 10**8}"
+        out.append(f'<clipPath id="{clip}"><rect x="{_num(x0)}" y="{_num(y0)}" '
+                   f'width="{_num(x1 - x0)}" height="{_num(y1 - y0)}"/></clipPath>')
+        out.append(f'<path class="grid" d="{"".join(grid)}" stroke="#b0b0b0" '
+                   'stroke-opacity="0.3" stroke-width="0.8"/>')
+        out.append(f'<g clip-path="url(#{clip})">' + "".join(self.parts) + "</g>")
+        out.append(f'<rect class="frame" x="{_num(x0)}" y="{_num(y0)}" width="{_num(x1 - x0)}" '
+                   f'height="{_num(y1 - y0)}" fill="none" stroke="#000" stroke-width="0.8"/>')
+        out.append(f'<path class="ticks" d="{"".join(ticks)}" stroke="#000" stroke-width="0.8"/>')
+        out.append('<g class="ticklabels" font-size="10">' + "".join(labels) + "</g>")
+        if xlabel:
+            out.append(f'<text class="xlabel" x="{_num((x0 + x1) / 2)}" y="{_num(y1 + 31)}" '
+                       f'text-anchor="middle">{_e(xlabel)}</text>')
+        if ylabel:
+            cx, cy = _num(x0 - 44), _num((y0 + y1) / 2)
+            out.append(f'<text class="ylabel" x="{cx}" y="{cy}" text-anchor="middle" '
+                       f'transform="rotate(-90 {cx} {cy})">{_e(ylabel)}</text>')
+        if title:
+            anchor, tx = (("start", x0) if title_loc == "left" else ("middle", (x0 + x1) / 2))
+            out.append(f'<text class="title" x="{_num(tx)}" y="{_num(y0 - 5)}" font-size="12" '
+                       f'text-anchor="{anchor}">{_e(title)}</text>')
+        if legend_cols and self.legend:
+            out.append(self._legend(legend_cols))
+        out.append("</g>")
+        return "".join(out)
+
+    def _legend(self, cols: int) -> str:
+        col_w, row_h = 150.0, 14.0
+        rows = math.ceil(len(self.legend) / cols)
+        w = col_w * min(cols, len(self.legend)) + 8
+        h = row_h * rows + 6
+        lx, ly = self.x1 - w - 6, self.y0 + 6
+        out = [f'<g class="legend" font-size="10"><rect x="{_num(lx)}" y="{_num(ly)}" '
+               f'width="{_num(w)}" height="{_num(h)}" fill="#fff" fill-opacity="0.85" '
+               'stroke="#ccc" stroke-width="0.8" rx="2"/>']
+        for k, (label, kind, style) in enumerate(self.legend):
+            r, c = divmod(k, cols)
+            ex, ey = lx + 6 + c * col_w, ly + 10 + r * row_h
+            if kind == "line":
+                out.append(f'<path d="M{_num(ex)},{_num(ey)}h22" {style}/>')
+            else:
+                out.append(f'<rect x="{_num(ex)}" y="{_num(ey - 5)}" width="22" height="9" '
+                           f"{style}/>")
+            out.append(f'<text x="{_num(ex + 28)}" y="{_num(ey + 3.5)}">{_e(label)}</text>')
+        out.append("</g>")
+        return "".join(out)
+
+
+def _svg(width: float, height: float, label: str, body: list[str], title: str = "") -> str:
+    head = (f'<svg class="plot" xmlns="http://www.w3.org/2000/svg" role="img" '
+            f'aria-label="{_e(label)}" width="{width:.0f}" height="{height:.0f}" '
+            f'viewBox="0 0 {width:.0f} {height:.0f}" font-family="sans-serif" font-size="11">'
+            f'<rect width="100%" height="100%" fill="#fff"/>')
+    if title:
+        head += (f'<text class="suptitle" x="{width / 2:.1f}" y="14" text-anchor="middle" '
+                 f'font-size="12">{_e(title)}</text>')
+    return head + "".join(body) + "</svg>"
+
+
+def _finite_range(*arrays) -> tuple[float, float]:
+    vals = [np.asarray(a, dtype=np.float64).reshape(-1) for a in arrays]
+    vals = [v[np.isfinite(v)] for v in vals]
+    vals = [v for v in vals if v.size]
+    if not vals:
+        return math.nan, math.nan
+    return min(float(v.min()) for v in vals), max(float(v.max()) for v in vals)
 
 
 def force_plot(data: FitData) -> str:
-    """PNG data URL: normal force against time per run, contacts shaded, thresholds."""
+    """Inline SVG: normal force against time per run, contacts shaded, thresholds."""
     runs = sorted(set(int(r) for r in np.unique(data.run))) or [0]
     shown = runs[:6]
-    fig = _figure(9.0, 2.6 * len(shown))
-    axes = fig.subplots(len(shown), 1, squeeze=False)[:, 0]
+    width, panel = 9.0 * PLOT_DPI, 2.6 * PLOT_DPI
     enter = data.thresholds.get("enter_force_N")
     exit_ = data.thresholds.get("exit_force_N")
-    for ax, run in zip(axes, shown, strict=False):
+    body = []
+    for k, run in enumerate(shown):
         sel = data.run == run
         t = data.t[sel]
-        step = max(1, int(t.size // 20000))
-        ax.plot(t[::step], data.raw_normal_force[sel][::step], color="0.75", lw=0.5,
-                label="compensated -Fz (raw)")
-        ax.plot(t[::step], data.normal_force[sel][::step], color="C0", lw=1.0,
-                label="filtered -Fz")
-        first = True
-        for t0, t1, r in data.segments:
-            if int(r) == run:
-                ax.axvspan(t0, t1, color="C2", alpha=0.18, lw=0,
-                           label="contact segment" if first else None)
-                first = False
+        raw, filt = data.raw_normal_force[sel], data.normal_force[sel]
+        top = k * panel
+        bottom = top + panel - (44 if k == len(shown) - 1 else 22)
+        xlim = _limits(*_finite_range(t))
+        levels = [v for v in (enter, exit_) if v is not None]
+        ylim = _limits(*_finite_range(raw, filt, np.array(levels, dtype=np.float64)))
+        ax = _Axes((64.0, top + 22.0, width - 12.0, bottom), xlim, ylim)
+        segs = [(t0, t1) for t0, t1, r in data.segments if int(r) == run]
+        ax.line(t, raw, _C["raw"], 0.5, "compensated -Fz (raw)")
+        ax.line(t, filt, _C["C0"], 1.0, "filtered -Fz")
+        ax.spans(segs, _C["C2"], 0.18, "contact segment")
         if enter is not None:
-            ax.axhline(enter, color="C3", ls="--", lw=0.9, label=f"enter {enter:g} N")
+            ax.hline(enter, _C["C3"], 0.9, "4 2", f"enter {enter:g} N")
         if exit_ is not None:
-            ax.axhline(exit_, color="C1", ls=":", lw=0.9, label=f"exit {exit_:g} N")
-        ax.set_ylabel("normal force [N]")
-        ax.set_title(f"run {run}", fontsize=9, loc="left")
-        ax.grid(alpha=0.3)
-    axes[-1].set_xlabel("time [s]")
-    axes[0].legend(loc="upper right", fontsize=7, ncols=3)
-    return _png(fig)
+            ax.hline(exit_, _C["C1"], 0.9, "1 2", f"exit {exit_:g} N")
+        body.append(ax.render(ylabel="normal force [N]", title=f"run {run}",
+                              xlabel="time [s]" if k == len(shown) - 1 else "",
+                              legend_cols=3 if k == 0 else 0))
+    return _svg(width, panel * len(shown), "normal force against time", body)
 
 
 def residual_plots(data: FitData, report: Mapping[str, Any]) -> list[str]:
-    """PNG data URLs, one per surface: distance histogram and normal deviation."""
+    """Inline SVGs, one per surface: distance histogram and normal deviation."""
     from surfid.fit.local import residuals
 
     out = []
+    width, height = 9.0 * PLOT_DPI, 2.5 * PLOT_DPI
+    panel = (width - 24.0) / 3.0
     for i, fit in enumerate(data.fits):
         inl = np.asarray(fit.inliers, bool)
         d, cos = residuals(fit.model, data.points_base[inl], data.normals_base[inl])
         ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-        fig = _figure(9.0, 2.5)
-        a1, a2, a3 = fig.subplots(1, 3)
-        c = colour(i)
-        a1.hist(d * 1e3, bins=40, color=c)
-        a1.set_xlabel("orthogonal distance residual [mm]")
-        a1.set_ylabel("points")
-        a2.hist(ang, bins=40, color=c)
-        a2.set_xlabel("normal deviation [deg]")
+        c = _hex(colour(i))
+        boxes = [(24.0 + 56.0 + j * panel, 26.0, 24.0 + (j + 1) * panel - 10.0, height - 40.0)
+                 for j in range(3)]
+        dmm = d * 1e3
+        body = []
+        for box, values, xlabel in ((boxes[0], dmm, "orthogonal distance residual [mm]"),
+                                    (boxes[1], ang, "normal deviation [deg]")):
+            v = values[np.isfinite(values)]
+            counts, edges = np.histogram(v, bins=40) if v.size else (np.zeros(40), np.arange(41.0))
+            ax = _Axes(box, _limits(float(edges[0]), float(edges[-1])),
+                       (0.0, max(float(counts.max()), 1.0) * 1.05))
+            ax.bars(edges, counts, c)
+            body.append(ax.render(xlabel=xlabel, ylabel="points" if box is boxes[0] else ""))
         t = data.point_time[inl]
         step = max(1, int(t.size // 5000))
-        a3.plot(t[::step], ang[::step], ".", ms=1.5, color=c)
-        a3.set_xlabel("time [s]")
-        a3.set_ylabel("normal deviation [deg]")
+        ax = _Axes(boxes[2], _limits(*_finite_range(t)), _limits(*_finite_range(ang)))
+        ax.dots(t[::step], ang[::step], c)
+        body.append(ax.render(xlabel="time [s]", ylabel="normal deviation [deg]"))
         name = report["surfaces"][i]["name"] if i < len(report.get("surfaces", [])) else str(i)
-        fig.suptitle(f"{name}: residuals", fontsize=9)
-        for a in (a1, a2, a3):
-            a.grid(alpha=0.3)
-        out.append(_png(fig))
+        out.append(_svg(width, height, f"residuals of surface {i}", body,
+                        title=f"{name}: residuals"))
     return out
 
 
@@ -385,13 +615,16 @@ def viewer_data(data: FitData, report: Mapping[str, Any]) -> dict[str, Any]:
     path_idx = path_idx[_subsample(path_idx.size, MAX_VIEW_POINTS)]
     # break the path where runs change or samples were dropped
     stride = max(1.0, path_ok.size / MAX_VIEW_POINTS)
-    path = []
-    prev = None
-    for j in path_idx:
-        if prev is not None and (data.run[j] != data.run[prev] or j - prev > 3 * stride + 2):
+    verts = np.round(data.tcp_base[path_idx] * 1e3, 2).tolist()
+    gaps = np.zeros(path_idx.size, dtype=bool)
+    if path_idx.size > 1:
+        gaps[1:] = ((data.run[path_idx[1:]] != data.run[path_idx[:-1]])
+                    | (np.diff(path_idx) > 3 * stride + 2))
+    path: list[list[float] | None] = []
+    for v, gap in zip(verts, gaps.tolist(), strict=True):
+        if gap:
             path.append(None)
-        path.append(np.round(data.tcp_base[j] * 1e3, 2).tolist())
-        prev = j
+        path.append(v)
     surfaces = []
     names = [s["name"] for s in report.get("surfaces", [])]
     for i, fit in enumerate(data.fits):
@@ -404,7 +637,7 @@ def viewer_data(data: FitData, report: Mapping[str, Any]) -> dict[str, Any]:
     colors = [[round(c, 3) for c in colour(i)] for i in range(len(data.fits))]
     return {
         "units": "mm",
-        "points": [[*p, int(l)] for p, l in zip(pts.tolist(), lab[idx].tolist(), strict=True)],
+        "points": [[*p, int(k)] for p, k in zip(pts.tolist(), lab[idx].tolist(), strict=True)],
         "path": path,
         "surfaces": surfaces,
         "colors": colors,
@@ -416,18 +649,21 @@ def viewer_data(data: FitData, report: Mapping[str, Any]) -> dict[str, Any]:
 # page
 
 _CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:0;color:#222;background:#fafafa}
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:0;color:#222;
+background:#fafafa}
 header{background:#263238;color:#fff;padding:12px 24px}
 header h1{margin:0;font-size:20px} header p{margin:4px 0 0;font-size:13px;color:#cfd8dc}
 main{padding:8px 24px 40px;max-width:1200px}
 h2{font-size:17px;border-bottom:1px solid #ddd;padding-bottom:4px;margin-top:28px}
 table{border-collapse:collapse;font-size:13px}
-table.summary>tbody>tr>td,table.summary>tbody>tr>th{border-bottom:1px solid #e0e0e0;padding:6px 8px;vertical-align:top;text-align:left}
+table.summary>tbody>tr>td,table.summary>tbody>tr>th{border-bottom:1px solid #e0e0e0;
+padding:6px 8px;vertical-align:top;text-align:left}
 table.params td{padding:1px 6px;border:none} td.k{color:#555;white-space:nowrap}
 table.kv td{padding:2px 8px;border-bottom:1px solid #eee;font-size:12px;word-break:break-all}
 .sw{display:inline-block;width:14px;height:14px;border-radius:3px}
 .warn{color:#b71c1c} .undet{color:#b71c1c}
-img{max-width:100%;background:#fff;border:1px solid #e0e0e0}
+figure{margin:0 0 8px}
+svg.plot{max-width:100%;height:auto;background:#fff;border:1px solid #e0e0e0;display:block}
 #viewer-wrap{position:relative;background:#fff;border:1px solid #ccc;width:100%;max-width:1100px}
 #viewer{display:block;width:100%;height:560px;cursor:grab;touch-action:none}
 #viewer-ui{font-size:12px;margin:6px 0}
@@ -621,8 +857,13 @@ _JS = r"""
 
 
 def _script_json(obj: Any) -> str:
-    """JSON safe to embed in a <script> element."""
-    text = json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    """JSON safe to embed in a <script> element (non-finite numbers as null)."""
+    try:
+        text = json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError):  # numpy scalars or NaN: the slow, thorough way
+        from surfid.report.schema import json_safe
+
+        text = json.dumps(json_safe(obj), separators=(",", ":"), allow_nan=False)
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
@@ -641,19 +882,16 @@ def render_html(report: Mapping[str, Any], data: FitData) -> str:
     str
         A complete HTML document with no external references.
     """
-    from surfid.report.schema import json_safe
-
     inp = report.get("input", {})
     robot = report.get("robot", {})
     payload = report.get("payload", {})
     contact = report.get("contact", {})
-    scene = json_safe(viewer_data(data, report))
+    scene = viewer_data(data, report)
     legend = "".join(
         f"<span><span class='sw' style='background:rgb"
         f"({int(255 * s['color'][0])},{int(255 * s['color'][1])},{int(255 * s['color'][2])})'>"
         f"</span> {_e(s['name'])}</span>" for s in scene["surfaces"])
-    res_imgs = "".join(f"<img alt='residuals of surface {i}' src='{src}'>"
-                       for i, src in enumerate(residual_plots(data, report)))
+    res_imgs = "".join(f"<figure>{svg}</figure>" for svg in residual_plots(data, report))
     normals = contact.get("normals", {}) or {}
     dis = normals.get("disagreement_rad") or {}
     dis_text = ", ".join(f"{k} {math.degrees(v):.2f}°" for k, v in dis.items()
@@ -691,7 +929,7 @@ Human-readable values in mm and degrees; report.json holds SI values.</p></heade
 <h2>Surfaces</h2>
 {_summary_table(report)}
 <h2>Contact force</h2>
-<img alt="normal force against time" src="{force_plot(data)}">
+<figure>{force_plot(data)}</figure>
 <h2>3-D view</h2>
 <div id="viewer-ui">
 <label><input type="checkbox" id="show-points" checked> contact points
@@ -716,7 +954,9 @@ Coordinates in mm, robot base frame (z up).</div>
 
 
 def write_html(path: str | Path, report: Mapping[str, Any], data: FitData) -> Path:
-    """Write :func:`render_html` to ``path`` (UTF-8) and return the path."""
+    """Write :func:`render_html` to ``path`` (UTF-8, atomically) and return the path."""
+    from surfid._files import atomic_write_text
+
     p = Path(path)
-    p.write_text(render_html(report, data), encoding="utf-8")
+    atomic_write_text(p, render_html(report, data))
     return p

@@ -88,3 +88,149 @@ def test_plane_flatness_in_report_json_and_html(fitted):
     assert flat["rms_m"] == pytest.approx(np.sqrt(np.mean(d * d)), rel=1e-9)
     text = (result.outdir / "report.html").read_text(encoding="utf-8")
     assert f"flat to {flat['peak_to_valley_m'] * 1e3:.2f} mm (peak to valley)" in text
+
+
+# --------------------------------------------------------------------------
+# the plots: inline SVG, checked against the arrays they draw
+
+
+def _svgs(text: str) -> list[str]:
+    return re.findall(r'<svg class="plot".*?</svg>', text, re.S)
+
+
+def _axes(svg: str) -> list[dict]:
+    """Every plot box: pixel box, data limits and its series paths."""
+    out = []
+    for m in re.finditer(r'<g class="axes" data-box="([^"]+)" data-xlim="([^"]+)" '
+                         r'data-ylim="([^"]+)">(.*?)<g class="ticklabels"', svg, re.S):
+        box = [float(v) for v in m.group(1).split()]
+        xlim = [float(v) for v in m.group(2).split()]
+        ylim = [float(v) for v in m.group(3).split()]
+        series = re.findall(r'<path class="(series[^"]*)" d="([^"]*)"[^>]*?(?:stroke|fill)="'
+                            r'(#[0-9a-f]{6})"', m.group(4))
+        out.append({"box": box, "xlim": xlim, "ylim": ylim, "series": series})
+    return out
+
+
+def _to_data(ax, px, py):
+    x0, y0, x1, y1 = ax["box"]
+    (a, b), (c, d) = ax["xlim"], ax["ylim"]
+    return a + (px - x0) * (b - a) / (x1 - x0), c + (y1 - py) * (d - c) / (y1 - y0)
+
+
+def _polyline(d: str) -> np.ndarray:
+    return np.array([[float(v) for v in p.split(",")] for p in re.split(r"[ML]", d) if p])
+
+
+def test_plots_are_inline_svg_not_images(fitted):
+    result, report, _ = fitted
+    text = (result.outdir / "report.html").read_text(encoding="utf-8")
+    assert "<img" not in text and "data:image/png" not in text
+    svgs = _svgs(text)
+    assert len(svgs) == 1 + len(report["surfaces"])
+    force = svgs[0]
+    for label in ("normal force [N]", "time [s]", "compensated -Fz (raw)", "filtered -Fz",
+                  "contact segment", "run 0"):
+        assert label in force
+    enter = report["contact"]["thresholds"]["enter_force_N"]
+    assert f"enter {enter:g} N" in force
+    for svg, s in zip(svgs[1:], report["surfaces"], strict=True):
+        for label in ("orthogonal distance residual [mm]", "normal deviation [deg]", "points",
+                      "time [s]", f"{s['name']}: residuals"):
+            assert label in svg
+
+
+def test_force_plot_draws_the_filtered_force(fitted):
+    result, _report, _ = fitted
+    data = result.data
+    text = (result.outdir / "report.html").read_text(encoding="utf-8")
+    [ax] = _axes(_svgs(text)[0])  # one run
+    [(_, d, _)] = [s for s in ax["series"] if s[2] == "#1f77b4"]  # matplotlib's C0
+    xy = _polyline(d)
+    t, f = _to_data(ax, xy[:, 0], xy[:, 1])
+    ok = np.isfinite(data.normal_force)
+    tpx = (ax["xlim"][1] - ax["xlim"][0]) / (ax["box"][2] - ax["box"][0])  # s per pixel
+    fpx = (ax["ylim"][1] - ax["ylim"][0]) / (ax["box"][3] - ax["box"][1])  # N per pixel
+    assert t.min() == pytest.approx(data.t[ok].min(), abs=0.1 * tpx)
+    assert t.max() == pytest.approx(data.t[ok].max(), abs=0.1 * tpx)
+    assert f.max() == pytest.approx(np.nanmax(data.normal_force), abs=0.1 * fpx)
+    assert f.min() == pytest.approx(np.nanmin(data.normal_force), abs=0.1 * fpx)
+    # pixel column by pixel column, the line spans what the data spans (the vertices are
+    # rounded to 0.1 px, so a sample may land in the neighbouring column)
+    col = np.floor((data.t[ok] - ax["xlim"][0]) / tpx).astype(int)
+    drawn = np.floor((t - ax["xlim"][0]) / tpx).astype(int)
+    y_all = data.normal_force[ok]
+    for c in np.unique(col)[::7]:
+        near, near_d = np.abs(col - c) <= 1, np.abs(drawn - c) <= 1
+        y, yd = y_all[col == c], f[drawn == c]
+        assert yd.size >= 1
+        assert f[near_d].max() >= y.max() - 0.1 * fpx and f[near_d].min() <= y.min() + 0.1 * fpx
+        assert yd.max() <= y_all[near].max() + 0.1 * fpx
+        assert yd.min() >= y_all[near].min() - 0.1 * fpx
+    assert xy.shape[0] < 4 * (ax["box"][2] - ax["box"][0]) + 8  # thinned to the pixels
+
+
+def test_residual_histogram_counts_every_inlier(fitted):
+    result, report, _ = fitted
+    text = (result.outdir / "report.html").read_text(encoding="utf-8")
+    for svg, s in zip(_svgs(text)[1:], report["surfaces"], strict=True):
+        hist = _axes(svg)[0]
+        [(_, d, _)] = [x for x in hist["series"] if "bars" in x[0]]
+        bars = re.findall(r"M([-\d.]+),([-\d.]+)V([-\d.]+)H([-\d.]+)V[-\d.]+Z", d)
+        assert 0 < len(bars) <= 40
+        _, y0 = _to_data(hist, 0.0, np.array([float(b[1]) for b in bars]))
+        _, y1 = _to_data(hist, 0.0, np.array([float(b[2]) for b in bars]))
+        counts = y1 - y0
+        np.testing.assert_allclose(counts, np.round(counts), atol=0.5)
+        assert np.round(counts).sum() == s["n_inliers"]
+        # the bars span the residuals [mm] of the reported surface
+        fit = result.fits[s["id"]]
+        pts = result.data.points_base[np.asarray(fit.inliers, bool)]
+        assert s["kind"] == "plane"  # the fixture's surface
+        dist = pts @ np.asarray(s["normal"]) - s["offset_m"]
+        x_lo, _ = _to_data(hist, float(bars[0][0]), 0.0)
+        x_hi, _ = _to_data(hist, float(bars[-1][3]), 0.0)
+        mm_px = (hist["xlim"][1] - hist["xlim"][0]) / (hist["box"][2] - hist["box"][0])
+        assert x_lo == pytest.approx(dist.min() * 1e3, abs=mm_px)
+        assert x_hi == pytest.approx(dist.max() * 1e3, abs=mm_px)
+
+
+def test_envelope_keeps_each_columns_extremes_and_breaks_at_nan():
+    from surfid.report.html import envelope
+
+    rng = np.random.default_rng(5)
+    x = np.linspace(0.0, 10.0, 20001)
+    y = np.cumsum(rng.normal(size=x.size))
+    y[7000:7010] = np.nan
+    pieces = envelope(x, y, 0.0, 10.0, 100)
+    assert len(pieces) == 2
+    assert pieces[0][0][-1] == x[6999] and pieces[1][0][0] == x[7010]
+    xs = np.concatenate([p[0] for p in pieces])
+    ys = np.concatenate([p[1] for p in pieces])
+    assert xs.size < 4 * 100 + 8 and np.all(np.diff(xs) > 0)
+    col, kept = np.floor(x * (100 / 10.0)), np.floor(xs * (100 / 10.0))  # pixel columns
+    for c in range(100):
+        sel = (col == c) & np.isfinite(y)
+        assert ys[kept == c].max() == np.max(y[sel]) and ys[kept == c].min() == np.min(y[sel])
+    # few samples: all of them
+    [(_, sy)] = envelope(x[:50], y[:50], 0.0, 10.0, 100)
+    np.testing.assert_array_equal(sy, y[:50])
+
+
+@pytest.mark.parametrize("lo, hi, ticks", [
+    (0.0, 112.0, [0, 20, 40, 60, 80, 100]),
+    (0.0, 14.0, [0, 2.5, 5, 7.5, 10, 12.5]),
+    (-2.6, 7.9, [-2, 0, 2, 4, 6]),
+    (0.0, 1.0, [0, 0.2, 0.4, 0.6, 0.8, 1.0]),
+    (-1.37, 1.42, [-1, -0.5, 0, 0.5, 1]),
+    (0.0, 0.012, [0, 0.002, 0.004, 0.006, 0.008, 0.01, 0.012]),
+    (0.0, 0.0121, [0, 0.0025, 0.005, 0.0075, 0.01]),
+])
+def test_nice_ticks(lo, hi, ticks):
+    from surfid.report.html import _tick_label, nice_ticks
+
+    got, dec = nice_ticks(lo, hi)
+    np.testing.assert_allclose(got, ticks, atol=1e-12)
+    labels = [_tick_label(v, dec) for v in got]
+    assert [float(v.replace("\u2212", "-")) for v in labels] == pytest.approx(ticks, abs=1e-12)
+    assert len(set(labels)) == len(labels)

@@ -34,6 +34,24 @@ for (let i = 0; i < d.length; i += 4) {
 return [n, h, c.width, c.height];
 """
 
+# JavaScript: what each inline SVG plot shows once laid out
+_PLOTS = """
+return Array.from(document.querySelectorAll('svg.plot')).map(svg => {
+  const r = svg.getBoundingClientRect();
+  const series = Array.from(svg.querySelectorAll('path.series'));
+  const boxes = series.map(p => p.getBBox());
+  return {
+    width: r.width, height: r.height, series: series.length,
+    emptySeries: series.filter(p => (p.getAttribute('d') || '').length < 10).length,
+    seriesWidth: Math.max(0, ...boxes.map(b => b.width)),
+    seriesHeight: Math.max(0, ...boxes.map(b => b.height)),
+    axes: svg.querySelectorAll('g.axes').length,
+    ticklabels: svg.querySelectorAll('g.ticklabels text').length,
+    text: Array.from(svg.querySelectorAll('text')).map(t => t.textContent).join(' | '),
+  };
+});
+"""
+
 
 @pytest.fixture(scope="module")
 def browser():
@@ -88,10 +106,19 @@ def test_report_page_draws_and_reacts(fitted, browser, repo_dir):
         "arguments[0].dispatchEvent(new WheelEvent('wheel', {deltaY: -300, bubbles: true,"
         " cancelable: true}))", canvas)
     assert browser.execute_script("return window.surfidViewer.state.zoom") > zoom0
-    # every plot is an inline image; nothing comes from the network
-    srcs = browser.execute_script(
-        "return Array.from(document.images).map(i => [i.src.slice(0, 22), i.naturalWidth])")
-    assert srcs and all(s.startswith("data:image/png;base64") and w > 0 for s, w in srcs)
+    # every plot is inline SVG, laid out, with drawn data, axes and labels
+    plots = browser.execute_script(_PLOTS)
+    assert len(plots) == 1 + len(_report["surfaces"]), plots
+    for p in plots:
+        assert p["width"] > 300 and p["height"] > 100, p
+        assert p["series"] >= 1 and p["emptySeries"] == 0, p
+        assert p["seriesWidth"] > 100 and p["seriesHeight"] > 20, p
+        assert p["axes"] >= 1 and p["ticklabels"] >= 4, p
+    texts = " ".join(p["text"] for p in plots)
+    for label in ("normal force [N]", "time [s]", "filtered -Fz", "contact segment",
+                  "orthogonal distance residual [mm]", "normal deviation [deg]", "points"):
+        assert label in texts, label
+    assert browser.execute_script("return document.images.length") == 0
     errors = [e for e in browser.get_log("browser") if e["level"] in ("SEVERE", "ERROR")]
     assert errors == [], errors
 
