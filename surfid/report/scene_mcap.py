@@ -1,7 +1,9 @@
 """``scene.mcap``: the probing session and the identified surfaces for Foxglove / RViz.
 
 An MCAP file with profile ``ros2``, ``ros2msg`` schemas and ``cdr`` messages
-(written with ``mcap_ros2``), frames in the robot base frame ``base``
+(encoded here, :class:`CdrWriter`, for the three message types written, and
+stored with the ``mcap`` writer: zstd chunks of 1 MiB with CRCs), frames in the
+robot base frame ``base``
 (REP-103, metres):
 
 ==================  ==================================  ====================================
@@ -34,6 +36,7 @@ definitions are those of ROS 2 Humble.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -147,6 +150,208 @@ _FLOAT32, _INT32 = 7, 5
 
 
 # --------------------------------------------------------------------------
+# CDR (little endian, the ROS 2 wire format) of the message types above
+
+
+class CdrWriter:
+    """Plain CDR, little endian: what ``rmw`` and ``mcap_ros2`` write.
+
+    Every primitive is aligned to its size counted from the end of the 4-byte
+    encapsulation header; strings are a uint32 length (with the NUL), the
+    UTF-8 bytes and a NUL; sequences a uint32 count and the elements.
+    """
+
+    __slots__ = ("buf",)
+
+    _U32, _I32 = struct.Struct("<I"), struct.Struct("<i")
+    _F32X2, _F32X4 = struct.Struct("<2f"), struct.Struct("<4f")
+    _F64X3, _F64X4 = struct.Struct("<3d"), struct.Struct("<4d")
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b"\x00\x01\x00\x00")  # CDR_LE, options 0
+
+    def align(self, n: int) -> None:
+        pad = -(len(self.buf) - 4) % n
+        if pad:
+            self.buf += bytes(pad)
+
+    def u8(self, v: int) -> None:
+        self.buf.append(int(v) & 0xFF)
+
+    def boolean(self, v: bool) -> None:
+        self.buf.append(1 if v else 0)
+
+    def u32(self, v: int) -> None:
+        self.align(4)
+        self.buf += self._U32.pack(int(v))
+
+    def i32(self, v: int) -> None:
+        self.align(4)
+        self.buf += self._I32.pack(int(v))
+
+    def string(self, v: str) -> None:
+        data = v.encode("utf-8")
+        self.u32(len(data) + 1)
+        self.buf += data
+        self.buf.append(0)
+
+    def octets(self, data: bytes) -> None:
+        """``uint8[]``."""
+        self.u32(len(data))
+        self.buf += data
+
+    def f64s(self, fmt: struct.Struct, *v: float) -> None:
+        self.align(8)
+        self.buf += fmt.pack(*v)
+
+    def f32s(self, fmt: struct.Struct, *v: float) -> None:
+        self.align(4)
+        self.buf += fmt.pack(*v)
+
+    def points(self, p) -> None:
+        """``geometry_msgs/Point[]`` from an (n, 3) array."""
+        a = np.asarray(p, dtype="<f8").reshape(-1, 3)
+        self.u32(a.shape[0])
+        if a.shape[0]:
+            self.align(8)
+            self.buf += a.tobytes()
+
+    def bytes(self) -> bytes:
+        return bytes(self.buf)
+
+
+def _cdr_time(w: CdrWriter, t: Mapping[str, int]) -> None:
+    w.i32(t["sec"])
+    w.u32(t["nanosec"])
+
+
+def _cdr_header(w: CdrWriter, h: Mapping[str, Any]) -> None:
+    _cdr_time(w, h["stamp"])
+    w.string(h["frame_id"])
+
+
+def _cdr_xyz(w: CdrWriter, v: Mapping[str, float]) -> None:
+    w.f64s(CdrWriter._F64X3, v["x"], v["y"], v["z"])
+
+
+def _cdr_quat(w: CdrWriter, q: Mapping[str, float]) -> None:
+    w.f64s(CdrWriter._F64X4, q["x"], q["y"], q["z"], q["w"])
+
+
+def _cdr_colour(w: CdrWriter, c: Mapping[str, float]) -> None:
+    w.f32s(CdrWriter._F32X4, c["r"], c["g"], c["b"], c["a"])
+
+
+def encode_tf_message(msg: Mapping[str, Any]) -> bytes:
+    """CDR of a ``tf2_msgs/msg/TFMessage`` given as a dict (mcap_ros2's layout)."""
+    w = CdrWriter()
+    w.u32(len(msg["transforms"]))
+    for t in msg["transforms"]:
+        _cdr_header(w, t["header"])
+        w.string(t["child_frame_id"])
+        _cdr_xyz(w, t["transform"]["translation"])
+        _cdr_quat(w, t["transform"]["rotation"])
+    return w.bytes()
+
+
+def encode_point_cloud2(msg: Mapping[str, Any]) -> bytes:
+    """CDR of a ``sensor_msgs/msg/PointCloud2`` given as a dict."""
+    w = CdrWriter()
+    _cdr_header(w, msg["header"])
+    w.u32(msg["height"])
+    w.u32(msg["width"])
+    w.u32(len(msg["fields"]))
+    for f in msg["fields"]:
+        w.string(f["name"])
+        w.u32(f["offset"])
+        w.u8(f["datatype"])
+        w.u32(f["count"])
+    w.boolean(msg["is_bigendian"])
+    w.u32(msg["point_step"])
+    w.u32(msg["row_step"])
+    w.octets(msg["data"])
+    w.boolean(msg["is_dense"])
+    return w.bytes()
+
+
+def _cdr_marker(w: CdrWriter, m: Mapping[str, Any]) -> None:
+    _cdr_header(w, m["header"])
+    w.string(m["ns"])
+    w.i32(m["id"])
+    w.i32(m["type"])
+    w.i32(m["action"])
+    _cdr_xyz(w, m["pose"]["position"])
+    _cdr_quat(w, m["pose"]["orientation"])
+    _cdr_xyz(w, m["scale"])
+    _cdr_colour(w, m["color"])
+    w.i32(m["lifetime"]["sec"])
+    w.u32(m["lifetime"]["nanosec"])
+    w.boolean(m["frame_locked"])
+    pts = m["points"]
+    w.points(pts if isinstance(pts, np.ndarray) else [[p["x"], p["y"], p["z"]] for p in pts])
+    w.u32(len(m["colors"]))
+    for c in m["colors"]:
+        _cdr_colour(w, c)
+    w.string(m["texture_resource"])
+    _cdr_header(w, m["texture"]["header"])
+    w.string(m["texture"]["format"])
+    w.octets(m["texture"]["data"])
+    w.u32(len(m["uv_coordinates"]))
+    for uv in m["uv_coordinates"]:
+        w.f32s(CdrWriter._F32X2, uv["u"], uv["v"])
+    w.string(m["text"])
+    w.string(m["mesh_resource"])
+    w.string(m["mesh_file"]["filename"])
+    w.octets(m["mesh_file"]["data"])
+    w.boolean(m["mesh_use_embedded_materials"])
+
+
+def encode_marker_array(msg: Mapping[str, Any]) -> bytes:
+    """CDR of a ``visualization_msgs/msg/MarkerArray`` given as a dict."""
+    w = CdrWriter()
+    w.u32(len(msg["markers"]))
+    for m in msg["markers"]:
+        _cdr_marker(w, m)
+    return w.bytes()
+
+
+ENCODERS = {TF_MESSAGE: encode_tf_message, POINT_CLOUD2: encode_point_cloud2,
+            MARKER_ARRAY: encode_marker_array}
+"""CDR encoder of each message type written (dicts as ``mcap_ros2`` takes them;
+marker points may also be an (n, 3) array)."""
+
+
+class _SceneWriter:
+    """An MCAP file of ROS 2 messages: ``ros2msg`` schemas, ``cdr`` channels."""
+
+    def __init__(self, fh) -> None:
+        from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+        from surfid import __version__
+
+        self.mcap = Writer(fh, chunk_size=1024 * 1024, compression=CompressionType.ZSTD,
+                           enable_crcs=True)
+        self.mcap.start(profile="ros2", library=f"{LIBRARY_IDENTIFIER} surfid/{__version__}")
+        self.schemas = {name: self.mcap.register_schema(name, "ros2msg", text.encode())
+                        for name, text in SCHEMAS.items()}
+        self.channels: dict[str, int] = {}
+
+    def channel(self, topic: str, msgtype: str) -> int:
+        if topic not in self.channels:
+            self.channels[topic] = self.mcap.register_channel(
+                topic=topic, message_encoding="cdr", schema_id=self.schemas[msgtype])
+        return self.channels[topic]
+
+    def write(self, topic: str, msgtype: str, msg, ns: int, sequence: int = 0) -> None:
+        data = msg if isinstance(msg, bytes) else ENCODERS[msgtype](msg)
+        self.mcap.add_message(channel_id=self.channel(topic, msgtype), log_time=ns,
+                              publish_time=ns, sequence=sequence, data=data)
+
+    def finish(self) -> None:
+        self.mcap.finish()
+
+
+# --------------------------------------------------------------------------
 # message builders (plain dicts for mcap_ros2's dynamic encoder)
 
 
@@ -197,7 +402,7 @@ def _marker(ns: int, mtype: int, name: str, mid: int, *, pose=None, scale=(1.0, 
         "color": _color(rgba[:3], rgba[3]),
         "lifetime": {"sec": 0, "nanosec": 0},
         "frame_locked": False,
-        "points": [_point(p) for p in points],
+        "points": np.asarray(points, dtype=np.float64).reshape(-1, 3),
         "colors": [],
         "texture_resource": "",
         "texture": {"header": _header(0, ""), "format": "", "data": b""},
@@ -344,8 +549,6 @@ def write_scene(path: str | Path, report: Mapping[str, Any], data: FitData) -> P
         The runs, placed one after the other, span more than ROS time can
         stamp (int32 seconds); nothing is written.
     """
-    from mcap_ros2.writer import Writer
-
     path = Path(path)
     offsets = run_time_offsets(data)
     t_glob = data.t + np.array([offsets[int(r)] for r in data.run]) if data.t.size else data.t
@@ -363,9 +566,10 @@ def write_scene(path: str | Path, report: Mapping[str, Any], data: FitData) -> P
             "scene; expected time stamps within 68 years"
         )
     ns0 = _ns(t0)
-    with open(path, "wb") as fh:
-        writer = Writer(fh)
-        schemas = {name: writer.register_msgdef(name, text) for name, text in SCHEMAS.items()}
+    from surfid._files import atomic_writer
+
+    with atomic_writer(path) as fh:
+        writer = _SceneWriter(fh)
         robot = data.robot
         statics = []
         if robot is not None:
@@ -375,23 +579,33 @@ def write_scene(path: str | Path, report: Mapping[str, Any], data: FitData) -> P
             if fr:
                 statics.append(_transform(ns0, "base", fr.get("name", s["name"]),
                                           np.asarray(fr["matrix"], dtype=np.float64)))
-        writer.write_message("/tf_static", schemas[TF_MESSAGE], {"transforms": statics},
-                             log_time=ns0, publish_time=ns0)
+        writer.write("/tf_static", TF_MESSAGE, {"transforms": statics}, ns0)
         if robot is not None:
-            _write_tf(writer, schemas[TF_MESSAGE], data, robot, t_glob)
-        writer.write_message("/contacts", schemas[POINT_CLOUD2], _point_cloud(ns0, data),
-                             log_time=ns0, publish_time=ns0)
-        writer.write_message("/surfaces", schemas[MARKER_ARRAY],
-                             {"markers": _surface_markers(ns0, data, report)},
-                             log_time=ns0, publish_time=ns0)
-        writer.write_message("/contact_forces", schemas[MARKER_ARRAY],
-                             {"markers": _arrow_markers(ns0, data)},
-                             log_time=ns0, publish_time=ns0)
+            _write_tf(writer, data, robot, t_glob)
+        writer.write("/contacts", POINT_CLOUD2, _point_cloud(ns0, data), ns0)
+        writer.write("/surfaces", MARKER_ARRAY,
+                     {"markers": _surface_markers(ns0, data, report)}, ns0)
+        writer.write("/contact_forces", MARKER_ARRAY, {"markers": _arrow_markers(ns0, data)}, ns0)
         writer.finish()
     return path
 
 
-def _write_tf(writer, schema, data: FitData, robot, t_glob: NDArray[np.float64]) -> None:
+_TF_ARM = struct.Struct("<4s I iI I5s3x I7s5x 7d iI I7s1x I4s4x 7d")
+"""CDR of the ``/tf`` message ``base -> flange``, ``sensor -> tcp``: its frame names
+are fixed, so its layout is (alignment padding written out; checked against the
+general encoder in the tests)."""
+
+
+def encode_arm_tf(ns: int, flange_xyz, flange_xyzw, tcp_z: float) -> bytes:
+    """:func:`encode_tf_message` of ``[base -> flange, sensor -> tcp]`` at ``ns``."""
+    sec, nsec = int(ns // 1_000_000_000), int(ns % 1_000_000_000)
+    return _TF_ARM.pack(b"\x00\x01\x00\x00", 2,
+                        sec, nsec, 5, b"base\0", 7, b"flange\0", *flange_xyz, *flange_xyzw,
+                        sec, nsec, 7, b"sensor\0", 4, b"tcp\0",
+                        0.0, 0.0, tcp_z, 0.0, 0.0, 0.0, 1.0)
+
+
+def _write_tf(writer: _SceneWriter, data: FitData, robot, t_glob: NDArray[np.float64]) -> None:
     from surfid.robot import forward_kinematics, tcp2sensor
 
     ok = np.all(np.isfinite(data.q), axis=1)
@@ -400,28 +614,20 @@ def _write_tf(writer, schema, data: FitData, robot, t_glob: NDArray[np.float64])
         return
     # decimate to TF_RATE_HZ
     keep, last = [], -np.inf
-    for j in idx:
-        if t_glob[j] - last >= 1.0 / TF_RATE_HZ - 1e-9:
+    period = 1.0 / TF_RATE_HZ - 1e-9
+    for j, t in zip(idx.tolist(), t_glob[idx].tolist(), strict=True):
+        if t - last >= period:
             keep.append(j)
-            last = t_glob[j]
+            last = t
     keep = np.array(keep)
     f2b = forward_kinematics(robot, data.q[keep], "flange")
-    quats = quaternion_from_matrix(f2b[:, :3, :3])
+    quats = quaternion_from_matrix(f2b[:, :3, :3]).tolist()
     force = np.nan_to_num(np.maximum(data.normal_force[keep], 0.0))
     t2s = tcp2sensor(robot, force / robot.tool.spring_constant)
-    ident = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-    for k, j in enumerate(keep):
-        ns = _ns(float(t_glob[j]))
-        stamp = _header(ns, "base")
-        qx, qy, qz, qw = quats[k]
-        p = f2b[k, :3, 3]
-        msg = {"transforms": [
-            {"header": stamp, "child_frame_id": "flange",
-             "transform": {"translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
-                           "rotation": {"x": float(qx), "y": float(qy), "z": float(qz),
-                                        "w": float(qw)}}},
-            {"header": _header(ns, "sensor"), "child_frame_id": "tcp",
-             "transform": {"translation": {"x": 0.0, "y": 0.0, "z": float(t2s[k, 2, 3])},
-                           "rotation": ident}},
-        ]}
-        writer.write_message("/tf", schema, msg, log_time=ns, publish_time=ns, sequence=k)
+    pos = f2b[:, :3, 3].tolist()
+    tcp_z = t2s[:, 2, 3].tolist()
+    stamps = t_glob[keep].tolist()
+    for k in range(len(keep)):
+        ns = _ns(stamps[k])
+        writer.write("/tf", TF_MESSAGE, encode_arm_tf(ns, pos[k], quats[k], tcp_z[k]), ns,
+                     sequence=k)

@@ -109,3 +109,77 @@ def test_schemas_match_ros2_humble_definitions():
         for typename, (_, fields) in ours.items():
             want = humble.fielddefs[typename][1]
             assert [f[0] for f in fields] == [f[0] for f in want], typename
+
+
+# --------------------------------------------------------------------------
+# our CDR encoders against mcap_ros2's dynamic encoder (an independent implementation)
+
+
+def _reference_encoder(msgtype):
+    from mcap_ros2._dynamic import serialize_dynamic
+
+    from surfid.report.scene_mcap import SCHEMAS
+
+    return serialize_dynamic(msgtype, SCHEMAS[msgtype])[msgtype]
+
+
+def _as_reference(marker):
+    """The marker with its points as mcap_ros2 takes them (dicts)."""
+    m = dict(marker)
+    m["points"] = [{"x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
+                   for p in np.asarray(marker["points"]).reshape(-1, 3)]
+    return m
+
+
+def test_cdr_encoders_agree_with_mcap_ros2(fitted):
+    from surfid.report import scene_mcap as sm
+
+    result, report, _ = fitted
+    data = result.data
+    ns = 1_234_567_890_123
+    tf = {"transforms": [sm._transform(ns, "base", f"frame_{k}é", np.eye(4) + 0.1 * k)
+                         for k in range(3)]}
+    assert sm.encode_tf_message(tf) == _reference_encoder(sm.TF_MESSAGE)(tf)
+    assert sm.encode_tf_message({"transforms": []}) == _reference_encoder(sm.TF_MESSAGE)(
+        {"transforms": []})
+    cloud = sm._point_cloud(ns, data)
+    assert sm.encode_point_cloud2(cloud) == _reference_encoder(sm.POINT_CLOUD2)(cloud)
+    markers = sm._surface_markers(ns, data, report) + sm._arrow_markers(ns, data)
+    rgba = (0.1, 0.2, 0.3, 0.4)
+    odd = sm._marker(ns, sm._LINE_STRIP, "odd", 7, rgba=rgba, points=np.zeros((0, 3)),
+                     text="ünïcode")
+    odd["colors"] = [sm._color(rgba[:3], 0.5)] * 2
+    odd["uv_coordinates"] = [{"u": 0.25, "v": 0.75}]
+    odd["texture"] = {"header": sm._header(ns, "x"), "format": "png", "data": b"\x01\x02\x03"}
+    markers.append(odd)
+    ours = sm.encode_marker_array({"markers": markers})
+    ref = _reference_encoder(sm.MARKER_ARRAY)({"markers": [_as_reference(m) for m in markers]})
+    assert ours == ref
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_arm_tf_fast_path_is_the_general_encoding(seed):
+    from surfid.report import scene_mcap as sm
+
+    rng = np.random.default_rng(seed)
+    ns = int(rng.integers(0, 2**31 - 1)) * 10**9 + int(rng.integers(0, 10**9))
+    p, q, z = rng.normal(size=3).tolist(), rng.normal(size=4).tolist(), float(rng.normal())
+    stamp = {"sec": ns // 10**9, "nanosec": ns % 10**9}
+    msg = {"transforms": [
+        {"header": {"stamp": stamp, "frame_id": "base"}, "child_frame_id": "flange",
+         "transform": {"translation": dict(zip("xyz", p, strict=True)),
+                       "rotation": dict(zip("xyzw", q, strict=True))}},
+        {"header": {"stamp": stamp, "frame_id": "sensor"}, "child_frame_id": "tcp",
+         "transform": {"translation": {"x": 0.0, "y": 0.0, "z": z},
+                       "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}},
+    ]}
+    assert sm.encode_arm_tf(ns, p, q, z) == _reference_encoder(sm.TF_MESSAGE)(msg)
+
+
+def test_scene_is_deterministic(fitted, tmp_path):
+    from surfid.report.scene_mcap import write_scene
+
+    result, report, _ = fitted
+    a = write_scene(tmp_path / "a.mcap", report, result.data).read_bytes()
+    b = write_scene(tmp_path / "b.mcap", report, result.data).read_bytes()
+    assert a == b == (result.outdir / "scene.mcap").read_bytes()
