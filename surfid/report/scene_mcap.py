@@ -389,15 +389,18 @@ def _point(p) -> dict[str, float]:
 
 def _marker(ns: int, mtype: int, name: str, mid: int, *, pose=None, scale=(1.0, 1.0, 1.0),
             rgba=(0.5, 0.5, 0.5, 1.0), points=(), text: str = "") -> dict[str, Any]:
-    if pose is None:
-        pose = np.eye(4)
+    if pose is None:  # the identity (its quaternion is exactly (0, 0, 0, 1))
+        pose_msg = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+    else:
+        pose_msg = {"position": _point(pose[:3, 3]), "orientation": _quat(pose[:3, :3])}
     return {
         "header": _header(ns, "base"),
         "ns": name,
         "id": int(mid),
         "type": int(mtype),
         "action": 0,
-        "pose": {"position": _point(pose[:3, 3]), "orientation": _quat(pose[:3, :3])},
+        "pose": pose_msg,
         "scale": {"x": float(scale[0]), "y": float(scale[1]), "z": float(scale[2])},
         "color": _color(rgba[:3], rgba[3]),
         "lifetime": {"sec": 0, "nanosec": 0},
