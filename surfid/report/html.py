@@ -226,7 +226,8 @@ def envelope(x: NDArray[np.float64], y: NDArray[np.float64], lo: float, hi: floa
 class _Axes:
     """One plot box of an SVG figure: data limits and the mapping to pixels."""
 
-    def __init__(self, box: tuple[float, float, float, float], xlim, ylim) -> None:
+    def __init__(self, ident: str, box: tuple[float, float, float, float], xlim, ylim) -> None:
+        self.ident = ident  # unique in the page (the clip path's id)
         self.x0, self.y0, self.x1, self.y1 = box  # pixels: left, top, right, bottom
         self.xlim = (float(xlim[0]), float(xlim[1]))
         self.ylim = (float(ylim[0]), float(ylim[1]))
@@ -317,7 +318,7 @@ class _Axes:
             ticks.append(f"M{_num(x0)},{w}h-4")
             labels.append(f'<text x="{_num(x0 - 6)}" y="{_num(float(w) + 3.5)}" '
                           f'text-anchor="end">{_tick_label(v, yd)}</text>')
-        clip = f"clip{id(self) % 10**8}"
+        clip = f"clip-{self.ident}"
         out.append(f'<clipPath id="{clip}"><rect x="{_num(x0)}" y="{_num(y0)}" '
                    f'width="{_num(x1 - x0)}" height="{_num(y1 - y0)}"/></clipPath>')
         out.append(f'<path class="grid" d="{"".join(grid)}" stroke="#b0b0b0" '
@@ -402,7 +403,7 @@ def force_plot(data: FitData) -> str:
         xlim = _limits(*_finite_range(t))
         levels = [v for v in (enter, exit_) if v is not None]
         ylim = _limits(*_finite_range(raw, filt, np.array(levels, dtype=np.float64)))
-        ax = _Axes((64.0, top + 22.0, width - 12.0, bottom), xlim, ylim)
+        ax = _Axes(f"force-{k}", (64.0, top + 22.0, width - 12.0, bottom), xlim, ylim)
         segs = [(t0, t1) for t0, t1, r in data.segments if int(r) == run]
         ax.line(t, raw, _C["raw"], 0.5, "compensated -Fz (raw)")
         ax.line(t, filt, _C["C0"], 1.0, "filtered -Fz")
@@ -433,17 +434,18 @@ def residual_plots(data: FitData, report: Mapping[str, Any]) -> list[str]:
                  for j in range(3)]
         dmm = d * 1e3
         body = []
-        for box, values, xlabel in ((boxes[0], dmm, "orthogonal distance residual [mm]"),
-                                    (boxes[1], ang, "normal deviation [deg]")):
+        for j, values, xlabel in ((0, dmm, "orthogonal distance residual [mm]"),
+                                  (1, ang, "normal deviation [deg]")):
             v = values[np.isfinite(values)]
             counts, edges = np.histogram(v, bins=40) if v.size else (np.zeros(40), np.arange(41.0))
-            ax = _Axes(box, _limits(float(edges[0]), float(edges[-1])),
+            ax = _Axes(f"res{i}-{j}", boxes[j], _limits(float(edges[0]), float(edges[-1])),
                        (0.0, max(float(counts.max()), 1.0) * 1.05))
             ax.bars(edges, counts, c)
-            body.append(ax.render(xlabel=xlabel, ylabel="points" if box is boxes[0] else ""))
+            body.append(ax.render(xlabel=xlabel, ylabel="points" if j == 0 else ""))
         t = data.point_time[inl]
         step = max(1, int(t.size // 5000))
-        ax = _Axes(boxes[2], _limits(*_finite_range(t)), _limits(*_finite_range(ang)))
+        ax = _Axes(f"res{i}-2", boxes[2], _limits(*_finite_range(t)),
+                   _limits(*_finite_range(ang)))
         ax.dots(t[::step], ang[::step], c)
         body.append(ax.render(xlabel="time [s]", ylabel="normal deviation [deg]"))
         name = report["surfaces"][i]["name"] if i < len(report.get("surfaces", [])) else str(i)

@@ -234,3 +234,13 @@ def test_nice_ticks(lo, hi, ticks):
     labels = [_tick_label(v, dec) for v in got]
     assert [float(v.replace("\u2212", "-")) for v in labels] == pytest.approx(ticks, abs=1e-12)
     assert len(set(labels)) == len(labels)
+
+
+def test_page_is_deterministic(fitted):
+    from surfid.report.html import render_html
+
+    result, report, _ = fitted
+    first = render_html(report, result.data)
+    assert render_html(report, result.data) == first
+    ids = re.findall(r'<clipPath id="([^"]+)"', first)
+    assert ids and len(set(ids)) == len(ids)  # unique in the page
