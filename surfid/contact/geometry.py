@@ -33,26 +33,26 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from surfid._validate import as_joints, as_wrench
+from surfid.contact.friction import (
+    _TINY_FORCE,
+    _TINY_SPEED,
+    DEFAULT_MAX_DISAGREEMENT,
+    _normalize,
+    _remove_friction,
+    _rowdot,
+)
+from surfid.contact.velocity import (
+    DEFAULT_VELOCITY_CUTOFF_HZ,
+    MOTION_CUTOFF_HZ,
+    savgol_window,
+    tip_velocity,
+)
 from surfid.robot.kinematics import forward_kinematics, tcp2sensor
 from surfid.robot.model import RobotModel
+from surfid.robot.poses import RunPoses
 
 Estimator = Literal["tool", "force", "auto"]
 ESTIMATORS: tuple[str, ...] = ("tool", "force", "auto")
-
-DEFAULT_VELOCITY_CUTOFF_HZ = 1.0
-"""Approximate cut-off [Hz] of the zero-phase smoothing differentiator
-applied to the ball-centre path (:func:`tip_velocity`). The sliding direction
-of a probing path changes slowly (the thesis' 150 mm circle takes 80 s),
-while the force noise that enters through the spring compression (1 N is
-2.9 mm) is broadband; 1 Hz keeps the path and removes most of that noise
-from the velocity."""
-
-MOTION_CUTOFF_HZ = 4.0
-"""Cut-off [Hz] of the smoothing differentiator on the tool's own motion (the
-unloaded ball centre from the joints), which carries almost no noise: a sweep
-that starts after a dwell, or the ball rolling while the controller turns the
-tool, must not be smeared over a second around it (the friction they cause
-acts along the motion of that moment)."""
 
 DEFAULT_SPEED_SCALE = 2e-3
 """Speed [m/s] at which the friction-direction weight is 1/2. The thesis'
@@ -65,13 +65,6 @@ DEFAULT_FORCE_SCALE = 2.0
 of the segmentation, half the thesis' 4 N reference (weight 0.8 there). The
 angular noise of the force direction grows as 1/|F|."""
 
-DEFAULT_MAX_DISAGREEMENT = math.radians(20.0)
-"""Largest angle [rad] between the two estimators for which ``"auto"`` trusts
-the force direction. The thesis' controller zeroes the lateral forces, so with
-friction it leaves the tool tilted by atan(mu) from the normal (11° at
-mu = 0.2, 17° at mu = 0.3); a larger disagreement is not a plausible contact
-(cable drag, a compensation error, an edge), and the tool axis is used."""
-
 DEFAULT_MAX_TURN_RATE = math.radians(2.0)
 """Angular rate [rad/s] of the tool axis above which ``"auto"`` does not take
 the tool axis as the normal (the controller is still reorienting the tool;
@@ -83,25 +76,10 @@ by more than ``max_disagreement`` from the run's median lean (the lift-off
 ramps and the settling after touch-downs, :func:`_remove_friction`): zero,
 they are left out of the fit."""
 
-_TINY_FORCE = 1e-6  # [N] below this the force direction is undefined
-_TINY_SPEED = 1e-9  # [m/s] below this the sliding direction is undefined
-
-
 def _readonly(x: NDArray) -> NDArray:
     x = np.array(x)
     x.setflags(write=False)
     return x
-
-
-def _normalize(v: NDArray[np.float64], tiny: float) -> NDArray[np.float64]:
-    """Rows of ``v`` normalised; NaN rows where the norm is below ``tiny``."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(norm > tiny, v / norm, np.nan)
-
-
-def _rowdot(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.einsum("ij,ij->i", a, b)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -226,7 +204,8 @@ class ContactGeometry:
         estimate), ``angle_median_rad``, ``angle_p95_rad``, ``angle_max_rad``,
         ``angle_mean_rad`` (weighted mean) of the tool/force disagreement,
         ``compression_median_m``, ``compression_max_m``, ``speed_median_m_s``
-        and ``friction_median`` (the friction coefficient removed). Statistics are None when no sample is weighted.
+        and ``friction_median`` (the friction coefficient removed). Statistics
+        are None when no sample is weighted.
         """
         w = self.weights > 0
         keep = w & np.isfinite(self.angle)
@@ -266,116 +245,6 @@ class ContactGeometry:
         }
 
 
-def _stretch_bounds(t: NDArray[np.float64], ok: NDArray[np.bool_], max_gap: float | None):
-    """``[start, stop)`` of runs of ``ok`` samples without time gaps (vectorised)."""
-    n = t.shape[0]
-    brk = np.zeros(n, bool)
-    if n > 1:
-        dt = np.diff(t)
-        if max_gap is None:
-            good = dt[np.isfinite(dt) & (dt > 0)]
-            max_gap = 2.5 * float(np.median(good)) if good.size else math.inf
-        brk[1:] = ~(dt <= max_gap)
-    prev = np.concatenate([[False], ok[:-1]])
-    nxt = np.concatenate([ok[1:], [False]])
-    nbrk = np.concatenate([brk[1:], [True]])
-    starts = np.flatnonzero(ok & (~prev | brk))
-    stops = np.flatnonzero(ok & (~nxt | nbrk)) + 1
-    return list(zip(starts.tolist(), stops.tolist(), strict=True)), max_gap
-
-
-def savgol_window(cutoff: float, sample_rate: float, polyorder: int = 2) -> int:
-    """Odd Savitzky–Golay window length [samples] with a -3 dB cut-off near ``cutoff``.
-
-    Uses Schafer's approximation (IEEE Signal Processing Magazine, 2011) of
-    the cut-off of a degree-``N`` smoother of ``2M + 1`` samples,
-    ``f_c / f_nyquist ≈ (N + 1) / (3.2 M - 4.6)``.
-
-    Examples
-    --------
-    >>> savgol_window(1.0, 200.0)
-    191
-    """
-    nyq = 0.5 * sample_rate
-    m = ((polyorder + 1) * nyq / cutoff + 4.6) / 3.2
-    return 2 * max(round(m), 1) + 1
-
-
-def tip_velocity(
-    t: ArrayLike,
-    centers: ArrayLike,
-    *,
-    cutoff: float = DEFAULT_VELOCITY_CUTOFF_HZ,
-    valid: ArrayLike | None = None,
-    max_gap: float | None = None,
-) -> NDArray[np.float64]:
-    """Smoothed velocity of a point path (zero-phase Savitzky–Golay derivative).
-
-    Each stretch of valid samples without a time gap is differentiated with
-    a quadratic Savitzky–Golay filter (:func:`scipy.signal.savgol_filter`,
-    ``deriv=1``, edges by a polynomial fit) whose window gives a cut-off of
-    about ``cutoff`` (:func:`savgol_window`; shorter stretches use all their
-    samples). The filter is symmetric, so there is no lag, and it is exact
-    for paths that are quadratic in time over a window, edges included. The
-    time step of a stretch is its median step.
-
-    Parameters
-    ----------
-    t : array-like, shape (n,)
-        Time stamps [s], increasing.
-    centers : array-like, shape (n, 3)
-        Positions [m].
-    cutoff : float
-        Approximate cut-off [Hz] of the smoothing.
-    valid : array-like of bool, shape (n,), optional
-        Samples to use; others (and NaN rows) come back NaN.
-    max_gap : float, optional
-        Time step [s] that splits the path (default 2.5 median steps).
-
-    Returns
-    -------
-    velocity : ndarray, shape (n, 3)
-        [m/s]; NaN in invalid rows and in stretches of one sample.
-
-    Examples
-    --------
-    >>> t = np.arange(400) * 0.005
-    >>> p = np.column_stack([0.01 * t, 0.5 * t**2, np.zeros(400)])
-    >>> v = tip_velocity(t, p)
-    >>> bool(np.allclose(v[:, 0], 0.01) and np.allclose(v[:, 1], t))
-    True
-    """
-    from scipy.signal import savgol_filter
-
-    t = np.ascontiguousarray(t, dtype=np.float64)
-    x = np.ascontiguousarray(centers, dtype=np.float64)
-    n = t.shape[0]
-    if t.ndim != 1:
-        raise ValueError(f"t: expected shape (n,), got {t.shape}")
-    if x.shape != (n, 3):
-        raise ValueError(f"centers: expected shape ({n}, 3), got {x.shape}")
-    if not (math.isfinite(cutoff) and cutoff > 0):
-        raise ValueError(f"cutoff: expected a finite frequency > 0 [Hz], got {cutoff!r}")
-    ok = np.isfinite(x).all(axis=1) & np.isfinite(t)
-    if valid is not None:
-        ok &= np.asarray(valid, bool)
-    out = np.full((n, 3), np.nan)
-    bounds, _ = _stretch_bounds(t, ok, max_gap)
-    for a, b in bounds:
-        m = b - a
-        if m < 2:
-            continue
-        dt = float(np.median(np.diff(t[a:b])))
-        if m == 2:
-            out[a:b] = (x[a + 1] - x[a]) / dt
-            continue
-        window = min(savgol_window(cutoff, 1.0 / dt), m if m % 2 else m - 1)
-        order = min(2, window - 1)
-        out[a:b] = savgol_filter(x[a:b], window, order, deriv=1, delta=dt, axis=0,
-                                 mode="interp")
-    return out
-
-
 def contact_geometry(
     robot: RobotModel,
     t: ArrayLike,
@@ -392,6 +261,7 @@ def contact_geometry(
     max_disagreement: float = DEFAULT_MAX_DISAGREEMENT,
     max_gap: float | None = None,
     max_turn_rate: float = DEFAULT_MAX_TURN_RATE,
+    poses: RunPoses | None = None,
 ) -> ContactGeometry:
     """Tip-ball centres, contact points, normals and weights of a probing run.
 
@@ -442,6 +312,9 @@ def contact_geometry(
     max_turn_rate : float
         Angular rate [rad/s] of the tool axis above which ``"auto"`` does not
         trust the tool axis.
+    poses : RunPoses, optional
+        The run's poses (:meth:`RunPoses.from_joints` of ``q``), when the
+        caller has them: forward kinematics is then not run again.
 
     Returns
     -------
@@ -511,7 +384,12 @@ def contact_geometry(
     normal_force = -fz
     compression = np.where(ok, np.maximum(normal_force, 0.0), np.nan) / tool.spring_constant
 
-    s2b = forward_kinematics(robot, np.where(ok[:, None], q, 0.0), "sensor")
+    if poses is None:
+        s2b = forward_kinematics(robot, np.where(ok[:, None], q, 0.0), "sensor")
+    else:  # computed once by the caller (rows that are not ok are masked below)
+        s2b = poses.sensor2base
+        if s2b.shape != (n, 4, 4):
+            raise ValueError(f"poses: expected {n} samples, got {s2b.shape[0]}")
     rot = s2b[:, :3, :3]
     nan3 = np.where(ok[:, None], 0.0, np.nan)
     # ball centre in S: the unloaded position minus the compression times the
@@ -611,93 +489,6 @@ def contact_geometry(
         compensate_spring=bool(compensate_spring), remove_friction=bool(remove_friction),
         tip_radius=float(tool.tip_radius), friction=friction,
     )
-
-
-def _remove_friction(force, u, moving, max_lean=DEFAULT_MAX_DISAGREEMENT):
-    """Friction-free force direction: the force turned by the friction angle towards the motion.
-
-    The contact force is ``F = Fn (n - mu s)``, ``s`` the unit sliding
-    direction, tangent to the surface. Removing ``F``'s component along the
-    measured velocity direction ``u`` is exact only if ``u`` lies in the
-    tangent plane: a velocity leaning out of it by ``eta`` tilts the result
-    by ``eta`` along the path, and the velocity carries the spring
-    compression's noise (1 N is 2.9 mm; its 1 Hz derivative leans a 10 mm/s
-    velocity by 3-4° RMS, correlated over a second), which made that
-    component of the force normals 2-3 times noisier than the force noise
-    alone. Coulomb's ``mu`` is a property of the contact, so it is estimated
-    once for the run (the tangent of the median angle between the force and
-    the plane across the velocity, over the moving samples, whose lean errors
-    average out; clipped at 0), and each sample's
-    force direction is turned by ``atan(mu)`` towards ``u`` within the plane
-    of ``F`` and ``u``. That plane contains the normal and the sliding
-    direction whatever ``u``'s lean, so the lean no longer enters. One value
-    per run, not per contact: a median over one contact (10 s, about ten
-    independent lean errors) was 0.005-0.01 off, which turns that contact's
-    normals by 0.3-0.6° along its path.
-
-    Parameters
-    ----------
-    force : ndarray, shape (n, 3)
-        Contact force [N], base axes.
-    u : ndarray, shape (n, 3)
-        Unit velocity directions.
-    moving : ndarray of bool, shape (n,)
-        Samples fast enough across the force to slide.
-    max_lean : float
-        [rad]. The friction coefficient is the median over the moving samples
-        whose velocity leans out of the plane across the force by no more
-        than this from the median lean (the friction angle): a cut symmetric
-        about the friction angle (one symmetric about the plane across the
-        force cut the leans on one side only and biased the median). Every
-        moving sample is then corrected, also where the velocity leans far
-        out of the tangent plane (the lift-off, the settling after a
-        touch-down): the turn is within the plane of the force and the
-        velocity, which still holds the normal and the sliding direction, and
-        when the velocity runs nearly along the force it can be off by no
-        more than the friction angle itself. Removing the force along such a
-        velocity left only the friction (normals 30-70° off); falling back to
-        the tool axis there gave normals 8-9° off (the tool leans by the
-        friction angle and lags), on a tenth of the points of a spiral with a
-        lift-off every 10 s, which moved a small cap's radius by millimetres.
-
-    Returns
-    -------
-    corrected : ndarray, shape (n, 3)
-        Forces turned by the friction angle (unchanged where not sliding).
-    friction : ndarray, shape (n,)
-        Friction coefficient used (NaN where not sliding).
-    sliding : ndarray of bool, shape (n,)
-        Samples corrected.
-    leaning : ndarray of bool, shape (n,)
-        Moving samples outside the lean cut (lift-off ramps, settling).
-    """
-    corrected = np.array(force, dtype=np.float64)
-    friction = np.full(force.shape[0], np.nan)
-    fu = _rowdot(force, u)
-    rest = np.linalg.norm(force - fu[:, None] * u, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lean = np.arctan2(-fu, rest)  # atan(mu) minus the velocity's lean
-    est = np.asarray(moving, bool) & np.isfinite(lean) & (rest > _TINY_FORCE)
-    if not np.any(est):
-        return corrected, friction, est, np.zeros_like(est)
-    mid = float(np.median(lean[est]))
-    near = est & (np.abs(lean - mid) <= max_lean)
-    if not np.any(near):
-        return corrected, friction, near, np.zeros_like(near)
-    mu0 = math.tan(float(np.median(lean[near])))
-    good = est
-    mu = np.full(force.shape[0], max(mu0, 0.0))
-    fmag = np.linalg.norm(force, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        fhat = force / fmag[:, None]
-        perp = u - _rowdot(u, fhat)[:, None] * fhat
-        perp = perp / np.linalg.norm(perp, axis=1, keepdims=True)
-    alpha = np.arctan(mu)
-    turned = fmag[:, None] * (np.cos(alpha)[:, None] * fhat + np.sin(alpha)[:, None] * perp)
-    ok = good & np.isfinite(turned).all(axis=1)
-    corrected[ok] = turned[ok]
-    friction[ok] = mu[ok]
-    return corrected, friction, ok, est & ~near
 
 
 def _mask(mask: ArrayLike, n: int) -> NDArray[np.bool_]:

@@ -427,6 +427,7 @@ def estimate_bias_drift(
     contact_force: float = 2.0,
     margin: float = 0.2,
     passes: int = 2,
+    compensated: ArrayLike | None = None,
 ) -> BiasDrift:
     """Estimate the sensor offset's slow variation from the free-air stretches.
 
@@ -455,6 +456,10 @@ def estimate_bias_drift(
         Contact test (:func:`free_air_mask`) [N], [s].
     passes : int
         Detection/estimation passes when ``free_air`` is not given.
+    compensated : array-like, shape (n, 6), optional
+        The gravity-compensated wrench [N, N·m] in S
+        (``compensate_gravity(robot, q, wrench_s, payload)``), when the caller
+        has it already (the pipeline: gravity is compensated once per run).
 
     Returns
     -------
@@ -472,7 +477,10 @@ def estimate_bias_drift(
     w = as_wrench(wrench_s, "wrench_s")
     ok = usable_samples(t, q, w, valid)
     comp = np.full_like(w, np.nan)
-    comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
+    if compensated is None:
+        comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
+    else:
+        comp[ok] = as_wrench(compensated, "compensated")[ok]
     offset = None
     result = None
     n_pass = 1 if free_air is not None else max(int(passes), 1)
