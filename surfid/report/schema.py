@@ -481,7 +481,8 @@ def _extent(fit, points: NDArray[np.float64]) -> dict[str, Any]:
     return out
 
 
-def orient_plane_to_tool(model: Plane, points: ArrayLike, tool_points: ArrayLike) -> tuple[Plane, bool]:
+def orient_plane_to_tool(model: Plane, points: ArrayLike,
+                         tool_points: ArrayLike) -> tuple[Plane, bool]:
     """Flip a plane's normal if the tool (tip-ball centres) lies behind it.
 
     Returns the plane whose normal points towards the mean of
@@ -505,7 +506,23 @@ def surface_entry(
     nominal: Mapping[str, Any] | None = None,
     source: str = "",
 ) -> dict[str, Any]:
-    """The ``report.json`` entry of one fitted surface.
+    """The ``report.json`` entry of one fitted surface (:func:`surface_record`'s entry)."""
+    entry, _ = surface_record(fit, points, normals, index=index, name=name, nominal=nominal,
+                              source=source)
+    return entry
+
+
+def surface_record(
+    fit: Any,
+    points: ArrayLike,
+    normals: ArrayLike | None = None,
+    *,
+    index: int = 0,
+    name: str | None = None,
+    nominal: Mapping[str, Any] | None = None,
+    source: str = "",
+) -> tuple[dict[str, Any], Any]:
+    """The ``report.json`` entry of one fitted surface, and its object frame.
 
     Parameters
     ----------
@@ -525,8 +542,10 @@ def surface_entry(
 
     Returns
     -------
-    dict
+    entry : dict
         JSON-ready (non-finite values as None).
+    frame : surfid.cell.frames.ObjectFrame
+        The object frame (``entry["frame"]`` is its ``to_dict``), built once.
     """
     from surfid.cell.frames import object_frame
     from surfid.fit.local import residuals
@@ -591,4 +610,4 @@ def surface_entry(
                                  "max": float(np.max(ang))},
         }
     entry["nominal"] = None if nominal is None else dict(nominal)
-    return json_safe(entry)
+    return json_safe(entry), frame
