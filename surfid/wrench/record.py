@@ -3,10 +3,11 @@
 :func:`run_wrench` takes a run's poses (:class:`surfid.robot.poses.RunPoses`,
 forward kinematics done once) and its raw wrench, compensates gravity once
 (the payload's weight from the sensor rotations), filters the compensated
-wrench, finds the free-air samples on it (:func:`surfid.wrench.free_air.free_air`),
-estimates the sensor-offset drift there (:func:`surfid.wrench.bias.estimate_bias_drift`)
-and removes it. :class:`RunWrench` holds the result for the contact stage and
-the fit's offset model. See ``docs/wrench.md``.
+normal force, finds the free-air samples on it
+(:func:`surfid.wrench.free_air.free_air`), estimates the sensor-offset drift
+there (:func:`surfid.wrench.bias.estimate_bias_drift`), removes it and
+filters the corrected wrench (once). :class:`RunWrench` holds the result for
+the contact stage and the fit's offset model. See ``docs/wrench.md``.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from surfid.errors import CalibrationError
 from surfid.robot.model import RobotModel
 from surfid.robot.poses import RunPoses
 from surfid.wrench.bias import BiasDrift, estimate_bias_drift
-from surfid.wrench.filtering import lowpass_wrench
+from surfid.wrench.filtering import lowpass, lowpass_wrench
 from surfid.wrench.free_air import free_air
 from surfid.wrench.gravity import _gravity_wrench_from_g, reset_wrench
 
@@ -144,14 +145,19 @@ def run_wrench(
     weight = gravity_from_poses(robot, poses)
     comp = w + reset - weight - 0.0
     comp[~valid] = np.nan
-    filtered = lowpass_wrench(t, comp, cutoff=cutoff, valid=valid)
     if not remove_bias:
+        filtered = lowpass_wrench(t, comp, cutoff=cutoff, valid=valid)
         return RunWrench(compensated=frozen(comp), filtered=frozen(filtered), cutoff_hz=cutoff)
-    free = free_air(t, -filtered[:, 2], poses, enter_force=enter_force, exit_force=exit_force,
+    # the free-air test needs the filtered normal force before the bias is
+    # known: that channel alone (the same rows as the wrench's filter uses)
+    rows = valid & np.isfinite(comp).all(axis=1)
+    fz = lowpass(t, comp[:, 2], cutoff=cutoff, valid=rows)
+    free = free_air(t, -fz, poses, enter_force=enter_force, exit_force=exit_force,
                     spring_constant=robot.tool.spring_constant)
     try:
         bias = estimate_bias_drift(robot, t, log.q, w, valid, free_air=free, compensated=comp)
     except CalibrationError as err:
+        filtered = lowpass_wrench(t, comp, cutoff=cutoff, valid=valid)
         return RunWrench(compensated=frozen(comp), filtered=frozen(filtered), cutoff_hz=cutoff,
                          bias_error=str(err), free_air=frozen(free, bool))
     corrected = np.array(w)
