@@ -44,10 +44,10 @@ def contact_stage(i: int, log: ProbeLog, poses: RunPoses, wrench: RunWrench, rob
         geo = contact_geometry(robot, log.t, np.where(valid[:, None], log.q, np.nan),
                                wrench.filtered, mask=seg.used, estimator=estimator,
                                remove_friction=remove_friction, poses=poses)
-        keep = geo.weights > 0
-        points = ContactPoints.from_geometry(
-            geo, log.t, i, poses.rotations[keep],
-            offset_factors(log, wrench.offset_entry, log.t[keep], run=i))
+    keep = geo.weights > 0
+    with col.timed("offset"):  # the sensor offset's error model at the points
+        terms = offset_factors(log, wrench.offset_entry, log.t[keep], run=i)
+    points = ContactPoints.from_geometry(geo, log.t, i, poses.rotations[keep], terms)
     return RunContact(run=i, segmentation=seg, geometry=geo, points=points)
 
 
