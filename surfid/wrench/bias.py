@@ -33,7 +33,8 @@ from surfid._validate import as_joints, as_wrench
 from surfid.errors import CalibrationError
 from surfid.io.records import Note, ProbeLog
 from surfid.robot.model import Payload, RobotModel
-from surfid.wrench.filtering import dilate_mask, lowpass, stretches
+from surfid.wrench.filtering import stretches
+from surfid.wrench.free_air import free_air_mask, usable_samples
 from surfid.wrench.gravity import WRENCH_LABELS, compensate_gravity
 
 KNOT_TRIM = 0.1
@@ -44,14 +45,6 @@ KNOT_NOISE_FACTOR = 1.03
 """Standard error of a knot in units of sigma / sqrt(samples): the 10 %-trimmed
 mean of Gaussian noise has an asymptotic efficiency of about 0.94 against the
 mean, so 1 / sqrt(0.94) (the median's factor is sqrt(pi / 2) = 1.25)."""
-
-
-def usable_samples(t, q, w, valid) -> NDArray[np.bool_]:
-    """Samples with finite time, joints and wrench (and ``valid``, if given), shape (n,)."""
-    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
-    if valid is not None:
-        ok &= np.asarray(valid, bool)
-    return ok
 
 
 def estimate_drift_rate(knot_times: ArrayLike, knots: ArrayLike, knot_sigma: ArrayLike, *,
@@ -353,63 +346,6 @@ def _process_scale(kt, kv, sig, rate_walk, level_walk, rate_sigma=DIFFUSE_RATE) 
         out[c] = 10.0**hi
     return out
 
-
-
-def free_air_mask(
-    robot: RobotModel,
-    t: ArrayLike,
-    q: ArrayLike,
-    wrench_s: ArrayLike,
-    valid: ArrayLike | None = None,
-    *,
-    payload: Payload | None = None,
-    offset: ArrayLike | None = None,
-    contact_force: float = 2.0,
-    margin: float = 0.2,
-    smooth_hz: float = 5.0,
-) -> NDArray[np.bool_]:
-    """Samples in free air: the filtered compensated force stays near the offset.
-
-    Parameters
-    ----------
-    robot : RobotModel
-    t : array-like, shape (n,)
-        [s].
-    q : array-like, shape (n, 6)
-        Joint angles [rad].
-    wrench_s : array-like, shape (n, 6)
-        Reset-zeroed readings in S [N, N·m].
-    valid : array-like of bool, shape (n,), optional
-    payload : Payload, optional
-        Default ``robot.payload``.
-    offset : array-like, shape (6,) or (n, 6), optional
-        Current offset estimate; default the median compensated wrench.
-    contact_force : float
-        [N]: a filtered force deviation above this is contact.
-    margin : float
-        [s] removed around each contact (approach and release).
-    smooth_hz : float
-        Low-pass [Hz] applied before the test (zero phase).
-
-    Returns
-    -------
-    ndarray of bool, shape (n,)
-    """
-    t = np.asarray(t, dtype=np.float64)
-    q = as_joints(q)
-    w = as_wrench(wrench_s, "wrench_s")
-    ok = usable_samples(t, q, w, valid)
-    comp = np.full_like(w, np.nan)
-    comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
-    comp = lowpass(t, comp, cutoff=smooth_hz, valid=ok)
-    if offset is None:
-        base = np.median(comp[ok], axis=0) if np.any(ok) else np.zeros(6)
-    else:
-        base = as_wrench(offset, "offset")
-    dev = np.full(t.shape[0], np.inf)
-    dev[ok] = np.linalg.norm((comp - base)[ok, :3], axis=1)
-    contact = dilate_mask(t, ok & (dev > contact_force), margin)
-    return ok & ~contact
 
 
 def estimate_bias_drift(

@@ -16,8 +16,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from surfid._validate import as_joints, as_wrench
 from surfid.io.records import ProbeLog
+from surfid.robot.model import Payload, RobotModel
 from surfid.robot.poses import RunPoses
+from surfid.wrench.filtering import lowpass
+from surfid.wrench.gravity import compensate_gravity
 from surfid.wrench.hysteresis import hysteresis
 
 BIAS_MARGIN = 0.3
@@ -30,6 +34,54 @@ surface it last touched (or touches next) for a sample to count as free air."""
 
 BIAS_LATERAL = 0.1
 """Distance [m] across the normal within which that clearance test applies."""
+
+DILATE_TOL = 1e-12
+"""Time tolerance [s] of :func:`free_air_mask`'s margin (as
+:func:`surfid.wrench.filtering.dilate_mask` has it)."""
+
+
+def usable_samples(t, q, w, valid) -> NDArray[np.bool_]:
+    """Samples with finite time, joints and wrench (and ``valid``, if given), shape (n,)."""
+    ok = np.isfinite(t) & np.isfinite(q).all(1) & np.isfinite(w).all(1)
+    if valid is not None:
+        ok &= np.asarray(valid, bool)
+    return ok
+
+
+def near_contact(t: ArrayLike, state: ArrayLike, margin: float, *,
+                 tol: float = 0.0) -> NDArray[np.bool_]:
+    """Samples within ``margin`` [s] (plus ``tol`` [s]) of a contact sample.
+
+    Parameters
+    ----------
+    t : array-like, shape (n,)
+        Time stamps [s], increasing.
+    state : array-like of bool, shape (n,)
+        Contact samples.
+    margin, tol : float
+        [s].
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+
+    Examples
+    --------
+    >>> near_contact([0.0, 0.1, 0.2, 0.3, 0.4], [False, False, True, False, False], 0.1,
+    ...              tol=1e-12).tolist()
+    [False, True, True, True, False]
+    """
+    t = np.asarray(t, dtype=np.float64)
+    n = t.shape[0]
+    idx = np.flatnonzero(np.asarray(state, bool))
+    if not idx.size:
+        return np.zeros(n, bool)
+    starts = np.searchsorted(t, t[idx] - margin - tol, "left")
+    stops = np.searchsorted(t, t[idx] + margin + tol, "right")
+    mark = np.zeros(n + 1, int)
+    np.add.at(mark, starts, 1)
+    np.add.at(mark, stops, -1)
+    return np.cumsum(mark)[:-1] > 0
 
 
 def free_air(
@@ -69,17 +121,7 @@ def free_air(
     valid = poses.valid
     f = np.asarray(normal_force, dtype=np.float64)
     state = hysteresis(np.where(valid, f, np.nan), enter_force, exit_force, ok=valid)
-    n = t.shape[0]
-    near = np.zeros(n, bool)
-    idx = np.flatnonzero(state)
-    if idx.size:
-        # dilate the contact samples by margin in time
-        starts = np.searchsorted(t, t[idx] - margin, "left")
-        stops = np.searchsorted(t, t[idx] + margin, "right")
-        mark = np.zeros(n + 1, int)
-        np.add.at(mark, starts, 1)
-        np.add.at(mark, stops, -1)
-        near = np.cumsum(mark)[:-1] > 0
+    near = near_contact(t, state, margin)
     return valid & ~near & ~_resting(poses, state, f, spring_constant)
 
 
@@ -92,7 +134,6 @@ def free_air_samples(robot, log: ProbeLog, cutoff: float, seg_params) -> np.ndar
     it has the poses and the filtered wrench already (:mod:`surfid.wrench.record`).
     """
     from surfid.wrench.filtering import lowpass_wrench
-    from surfid.wrench.gravity import compensate_gravity
 
     valid = np.asarray(log.valid, bool)
     poses = RunPoses.from_joints(robot, log.q, valid)
@@ -102,6 +143,69 @@ def free_air_samples(robot, log: ProbeLog, cutoff: float, seg_params) -> np.ndar
     return free_air(log.t, f, poses, enter_force=seg_params.enter_force,
                     exit_force=seg_params.exit_force,
                     spring_constant=robot.tool.spring_constant)
+
+
+def free_air_mask(
+    robot: RobotModel,
+    t: ArrayLike,
+    q: ArrayLike,
+    wrench_s: ArrayLike,
+    valid: ArrayLike | None = None,
+    *,
+    payload: Payload | None = None,
+    offset: ArrayLike | None = None,
+    contact_force: float = 2.0,
+    margin: float = 0.2,
+    smooth_hz: float = 5.0,
+) -> NDArray[np.bool_]:
+    """Samples in free air: the filtered compensated force stays near the offset.
+
+    The detector of :func:`surfid.wrench.bias.estimate_bias_drift` when no
+    free-air samples are given (no segmentation thresholds needed): a
+    deviation of the low-passed compensated force from the offset above
+    ``contact_force`` is contact, and samples within ``margin`` of it
+    (:func:`near_contact`) are not free air. :func:`free_air` is the
+    pipeline's variant (hysteresis and the resting test).
+
+    Parameters
+    ----------
+    robot : RobotModel
+    t : array-like, shape (n,)
+        [s].
+    q : array-like, shape (n, 6)
+        Joint angles [rad].
+    wrench_s : array-like, shape (n, 6)
+        Reset-zeroed readings in S [N, N·m].
+    valid : array-like of bool, shape (n,), optional
+    payload : Payload, optional
+        Default ``robot.payload``.
+    offset : array-like, shape (6,) or (n, 6), optional
+        Current offset estimate; default the median compensated wrench.
+    contact_force : float
+        [N]: a filtered force deviation above this is contact.
+    margin : float
+        [s] removed around each contact (approach and release).
+    smooth_hz : float
+        Low-pass [Hz] applied before the test (zero phase).
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    t = np.asarray(t, dtype=np.float64)
+    q = as_joints(q)
+    w = as_wrench(wrench_s, "wrench_s")
+    ok = usable_samples(t, q, w, valid)
+    comp = np.full_like(w, np.nan)
+    comp[ok] = compensate_gravity(robot, q[ok], w[ok], payload)
+    comp = lowpass(t, comp, cutoff=smooth_hz, valid=ok)
+    if offset is None:
+        base = np.median(comp[ok], axis=0) if np.any(ok) else np.zeros(6)
+    else:
+        base = as_wrench(offset, "offset")
+    dev = np.full(t.shape[0], np.inf)
+    dev[ok] = np.linalg.norm((comp - base)[ok, :3], axis=1)
+    return ok & ~near_contact(t, ok & (dev > contact_force), margin, tol=DILATE_TOL)
 
 
 def still_touching(robot, log: ProbeLog, state: np.ndarray, force: np.ndarray) -> np.ndarray:
@@ -160,5 +264,6 @@ def _resting(poses: RunPoses, state: np.ndarray, force: np.ndarray,
     return out
 
 
-__all__ = ["BIAS_CLEARANCE", "BIAS_LATERAL", "BIAS_MARGIN", "free_air", "free_air_samples",
-           "still_touching"]
+__all__ = ["BIAS_CLEARANCE", "BIAS_LATERAL", "BIAS_MARGIN", "DILATE_TOL", "free_air",
+           "free_air_mask", "free_air_samples", "near_contact", "still_touching",
+           "usable_samples"]
