@@ -107,7 +107,8 @@ def main(argv=None) -> int:
             final = max((g for g in rep.fits if g.kind == a.kind), key=lambda g: g.n_inliers)
             fit, tau_fit = cap["fit"], cap["tau_fit"]
             points, normals, point_time, point_run, weights = cap["inflate_args"]
-            _, _, _, force_base, rot, use_force, *_ = cap["offset_args"]
+            contact = cap["offset_args"][0]  # the ContactPoints
+            force_base, rot, use_force = contact.force, contact.rotations, contact.use_force
             frame = np.asarray(final.frame)
             err = local_parameters(final.model, frame) - local_parameters(true, frame)
             inl = np.asarray(fit.inliers, bool)

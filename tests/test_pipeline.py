@@ -233,7 +233,6 @@ def test_reselection_prefers_a_plane_over_a_flat_cylinder():
     """A cylinder of ~20 m radius on a slightly bowed, correlated board becomes a plane."""
     from surfid.fit import fit_cylinder
     from surfid.fit.probing import reselect_models
-    from surfid.pipeline import _Collector
 
     rng = np.random.default_rng(0)
     m = 3000
@@ -246,12 +245,16 @@ def test_reselection_prefers_a_plane_over_a_flat_cylinder():
     nrm = np.column_stack([rng.normal(0, 0.05, m), rng.normal(0, 0.05, m), np.ones(m)])
     cyl = fit_cylinder(pts, nrm, distance_threshold=4e-3, angle_threshold=math.radians(25), rng=0)
     assert cyl.model.radius > 5.0  # the fitter alone takes the bow for curvature
-    col = _Collector()
+    notes: list = []
+    opts = FitOptions()
     [out] = reselect_models([cyl], pts, nrm, np.ones(m), s * 10.0, np.zeros(m, int),
-                      ["plane", "cylinder", "sphere"], FitOptions(), 0, col)
+                            kinds=["plane", "cylinder", "sphere"],
+                            distance_threshold=opts.distance_threshold,
+                            angle_threshold=opts.angle_threshold, min_inliers=opts.min_inliers,
+                            seed=0, notes=notes)
     assert out.kind == "plane"
     assert out.n_inliers == m
-    assert "a plane explain(s) its 3000 points better than the cylinder" in col.notes[0]["message"]
+    assert "a plane explain(s) its 3000 points better than the cylinder" in notes[0].message
 
 
 def test_source_date_epoch_makes_outputs_reproducible(robot, repo_dir, tmp_path, monkeypatch):

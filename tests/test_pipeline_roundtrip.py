@@ -16,12 +16,24 @@ import numpy as np
 import pytest
 
 from surfid.contact import SegmentParams
+from surfid.contact.points import ContactPoints
 from surfid.fit import extract_surfaces
 from surfid.fit.probing import add_offset_covariance
 from surfid.io.records import ProbeLog
 from surfid.pipeline import FitOptions, identify
 from surfid.wrench.bias import BIAS_DRIFT_RATE, offset_sigma
 from surfid.wrench.free_air import free_air_samples
+
+LIMITS = {"distance_threshold": FitOptions().distance_threshold,
+          "angle_threshold": FitOptions().angle_threshold}
+
+
+def _points(x, n, rot, terms, use_force) -> ContactPoints:
+    """Contact points pressed with 4 N along the base z axis."""
+    m = x.shape[0]
+    return ContactPoints(points=x, normals=n, weights=np.ones(m), time=np.zeros(m),
+                         run=np.zeros(m, int), force=np.tile([0, 0, 4.0], (m, 1)),
+                         rotations=rot, use_force=use_force, offset_terms=terms)
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +88,8 @@ def test_offset_uncertainty_enters_the_plane_offset(robot):
     fit = fit_plane(x, n, distance_threshold=4e-3, angle_threshold=0.4, rng=0)
     rot = np.tile(np.diag([1.0, -1.0, -1.0]), (m, 1, 1))  # z_S = -z
     terms = np.tile([0.1, 0.1, 0.2, 0.0], (m, 1))  # knot noise only, no drift age
-    out = add_offset_covariance(fit, x, n, np.ones(m), np.tile([0, 0, 4.0], (m, 1)), rot,
-                               np.zeros(m, bool), terms, robot, FitOptions())
+    out = add_offset_covariance(fit, _points(x, n, rot, terms, np.zeros(m, bool)), robot=robot,
+                                **LIMITS)
     k = robot.tool.spring_constant
     j = list(fit.param_names).index("offset")
     added = out.covariance[j, j] - fit.covariance[j, j]
@@ -86,8 +98,8 @@ def test_offset_uncertainty_enters_the_plane_offset(robot):
     assert np.allclose(out.covariance[np.ix_(tilt, tilt)], fit.covariance[np.ix_(tilt, tilt)],
                        atol=1e-12)
     # with force normals, an offset b across the normal turns them by b / |F|
-    out_f = add_offset_covariance(fit, x, n, np.ones(m), np.tile([0, 0, 4.0], (m, 1)), rot,
-                                 np.ones(m, bool), terms, robot, FitOptions())
+    out_f = add_offset_covariance(fit, _points(x, n, rot, terms, np.ones(m, bool)),
+                                  robot=robot, **LIMITS)
     tilt_var = np.diag(out_f.covariance)[tilt] - np.diag(fit.covariance)[tilt]
     # the fit weighs normals and points; the tilt moves by at most b / |F| rad
     assert np.all(tilt_var > 0) and np.all(tilt_var <= (0.1 / 4.0) ** 2 * (1 + 1e-6))

@@ -25,16 +25,21 @@ from __future__ import annotations
 
 import itertools
 import math
-from typing import Protocol
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from surfid.errors import FitError
 from surfid.wrench.bias import BIAS_DRIFT_RATE
 
+if TYPE_CHECKING:
+    from surfid.contact.points import ContactPoints
+
 
 class Thresholds(Protocol):
-    """The fit settings used here (as :class:`surfid.pipeline.FitOptions` has them)."""
+    """The fit settings the helpers below read (inlier tests [m], [rad], the
+    smallest surface and the systematic floor)."""
 
     distance_threshold: float
     angle_threshold: float
@@ -42,9 +47,51 @@ class Thresholds(Protocol):
 
 
 class NoteSink(Protocol):
-    """Where notes for the report go (``add(kind, step, message, count=...)``)."""
+    """Where the helpers below put their notes (``add(kind, step, message, count=...)``)."""
 
     def add(self, kind: str, step: str, message: str, *, count: int = 1) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class ProbingNote:
+    """A note of :func:`reselect_models` or :func:`merge_patches` for the report.
+
+    Attributes
+    ----------
+    kind : {"info", "warning"}
+    message : str
+    count : int
+        Points concerned.
+    """
+
+    kind: str
+    message: str
+    count: int = 1
+
+
+@dataclass(frozen=True, slots=True)
+class _Limits:
+    """The keyword arguments of the public functions, as the helpers read them."""
+
+    distance_threshold: float
+    angle_threshold: float
+    min_inliers: int = 0
+    flatness_tolerance: float | None = None
+    flatness_relative: float | None = None
+    max_radius: float | None = None
+
+
+class _Notes:
+    """Collects ``add(kind, step, message, count=...)`` calls as ProbingNotes."""
+
+    __slots__ = ("out",)
+
+    def __init__(self, out: list | None) -> None:
+        self.out = out
+
+    def add(self, kind: str, step: str, message: str, *, count: int = 1) -> None:
+        if self.out is not None:
+            self.out.append(ProbingNote(kind=kind, message=message, count=int(count)))
 
 
 BIAS_BLOCKS = 6
@@ -288,14 +335,29 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
     return theta, cov_off, z, cov_joint
 
 
-def add_offset_covariance(fit, points, normals, weights, force_base, rot, use_force,
-                         terms, robot, opts: Thresholds):
+def add_offset_covariance(fit, contact: ContactPoints, *, robot, distance_threshold: float,
+                          angle_threshold: float):
     """Add the sensor-offset uncertainty (:func:`offset_covariance`) to a fit.
 
     An offset error is invisible in the residuals, so neither the fitter's
     covariance nor the autocorrelation inflation sees it.
+
+    Parameters
+    ----------
+    fit : SurfaceFit
+        Fitted to ``contact.points`` (its ``inliers`` a mask over them).
+    contact : surfid.contact.points.ContactPoints
+        The contact points with their forces, sensor rotations and offset terms.
+    robot : RobotModel
+    distance_threshold, angle_threshold : float
+        Inlier limits [m], [rad] of the perturbed refits.
     """
     import dataclasses
+
+    points, normals, weights = contact.points, contact.normals, contact.weights
+    force_base, rot, use_force = contact.force, contact.rotations, contact.use_force
+    terms = contact.offset_terms
+    opts = _Limits(distance_threshold, angle_threshold)
 
     inl = np.flatnonzero(np.asarray(fit.inliers, bool))
     if inl.size < 10 or terms.shape[0] != points.shape[0]:
@@ -411,8 +473,12 @@ above it: the drum's 400 mm radius is known to about 1 mm, the post's 150 mm to
 about 4 mm."""
 
 
-def reselect_models(fits, points, normals, weights, point_time, point_run, kinds, opts: Thresholds,
-              seed, col: NoteSink, extras=None):
+def reselect_models(fits, points, normals, weights, point_time, point_run, *, kinds,
+                    distance_threshold: float, angle_threshold: float, min_inliers: int,
+                    flatness_tolerance: float | None = None,
+                    flatness_relative: float | None = None, max_radius: float | None = None,
+                    seed=0, notes: list | None = None, offset: ContactPoints | None = None,
+                    robot=None):
     """Re-run the model selection of each surface with the effective sample size.
 
     The robust BIC of :func:`surfid.fit.select_model` charges ``ln n`` per
@@ -426,11 +492,49 @@ def reselect_models(fits, points, normals, weights, point_time, point_run, kinds
     (:func:`surfid.fit.extract_surfaces`); each is scored as
     ``chi2 / tau + k ln(n / tau)`` with common noise levels and the lowest
     wins; a curved winner must also curve clearly beyond the systematic floor
-    (:data:`CURVATURE_SIGMA`, ``opts.flatness_tolerance``,
-    ``opts.flatness_relative``, ``opts.max_radius``), else the simpler kind is
-    kept (a plane with its flatness and the curvature it rejected).
+    (:data:`CURVATURE_SIGMA`, ``flatness_tolerance``, ``flatness_relative``,
+    ``max_radius``), else the simpler kind is kept (a plane with its flatness
+    and the curvature it rejected).
+
+    Parameters
+    ----------
+    fits : sequence of SurfaceFit
+        Their ``inliers`` masks over the m points.
+    points, normals : ndarray, shape (m, 3)
+        Contact points [m] and outward normals, base frame.
+    weights, point_time : ndarray, shape (m,)
+        Weights and sample times [s].
+    point_run : ndarray of int, shape (m,)
+        Run of each point.
+    kinds : sequence of str
+        Candidate kinds.
+    distance_threshold, angle_threshold : float
+        Inlier limits [m], [rad].
+    min_inliers : int
+        Smallest surface [points].
+    flatness_tolerance, flatness_relative, max_radius : float or None
+        The systematic floor [m], its fraction of the chord and the largest
+        radius [m] (:func:`surfid.fit.select.systematic_floor`).
+    seed : int, Generator or None
+        Random source of the refits.
+    notes : list, optional
+        Receives a :class:`ProbingNote` per change.
+    offset : surfid.contact.points.ContactPoints, optional
+        The same points with their forces, sensor rotations and offset terms:
+        the curvature test then allows for the sensor offset (needs ``robot``).
+    robot : RobotModel, optional
+
+    Returns
+    -------
+    list of SurfaceFit
     """
     import dataclasses
+
+    opts = _Limits(distance_threshold, angle_threshold, min_inliers, flatness_tolerance,
+                   flatness_relative, max_radius)
+    col = _Notes(notes)
+    extras = None if offset is None else (offset.force, offset.rotations, offset.use_force,
+                                          offset.offset_terms, robot)
 
     from surfid.fit import extract_surfaces, fit_cylinder, fit_plane, fit_sphere
 
@@ -654,7 +758,8 @@ MERGE_FRACTION = 0.9
 the same kind for the two to be merged (the same object probed in patches)."""
 
 
-def merge_patches(fits, points, normals, weights, opts: Thresholds, col: NoteSink):
+def merge_patches(fits, points, normals, weights, *, distance_threshold: float,
+                  angle_threshold: float, notes: list | None = None):
     """Merge later surfaces into earlier ones of the same kind that explain them.
 
     :func:`surfid.fit.extract_surfaces` keeps the largest spatially connected
@@ -663,10 +768,18 @@ def merge_patches(fits, points, normals, weights, opts: Thresholds, col: NoteSin
     with nearly the same parameters. A later surface is merged into an
     earlier one when at least :data:`MERGE_FRACTION` of its inliers pass the
     earlier model's inlier tests; the union is then refined.
+
+    ``points``, ``normals`` (m, 3) [m] and ``weights`` (m,) are those the
+    ``fits`` were fitted to; ``distance_threshold`` [m] and
+    ``angle_threshold`` [rad] the inlier limits; ``notes`` receives a
+    :class:`ProbingNote` per merge.
     """
     import dataclasses
 
     from surfid.fit import classify, refine
+
+    opts = _Limits(distance_threshold, angle_threshold)
+    col = _Notes(notes)
 
     out: list = []
     for f in fits:

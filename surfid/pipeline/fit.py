@@ -50,15 +50,22 @@ def fit_stage(pts: ContactPoints, robot, *, kinds: Sequence[str], seed, opts: Fi
         for note in stops:
             col.add("warning" if note.reason == "refine_failed" else "info", "fit",
                     note.message, count=note.n_unassigned)
-        extras = (pts.force, pts.rotations, pts.use_force, pts.offset_terms, robot)
+        limits = {"distance_threshold": opts.distance_threshold,
+                  "angle_threshold": opts.angle_threshold}
+        notes: list = []
         fits = reselect_models(list(fits), points, normals, weights, pts.time, pts.run,
-                               kinds, opts, seed, col, extras)
-        fits = merge_patches(fits, points, normals, weights, opts, col)
+                               kinds=kinds, min_inliers=opts.min_inliers,
+                               flatness_tolerance=opts.flatness_tolerance,
+                               flatness_relative=opts.flatness_relative,
+                               max_radius=opts.max_radius, seed=seed, notes=notes,
+                               offset=pts, robot=robot, **limits)
+        fits = merge_patches(fits, points, normals, weights, notes=notes, **limits)
+        for note in notes:
+            col.add(note.kind, "fit", note.message, count=note.count)
     inflated = [inflate_for_correlation(f, points, normals, pts.time, pts.run, weights)
                 for f in fits]
     fits = [f for f, _ in inflated]
-    fits = [add_offset_covariance(f, points, normals, weights, pts.force, pts.rotations,
-                                  pts.use_force, pts.offset_terms, robot, opts) for f in fits]
+    fits = [add_offset_covariance(f, pts, robot=robot, **limits) for f in fits]
     inflation = tuple(tau for _, tau in inflated)
     fits = [_recheck_normals(k, f, g, tau, points, normals, weights, opts, col)
             for k, (f, (g, tau)) in enumerate(zip(fits, inflated, strict=True))]

@@ -248,31 +248,30 @@ def test_probing_reselection_weighs_curvature_against_the_floor(synth):
     300 mm (3 mm floor: 1 % of the chord, below the 5 mm stated accuracy) is a plane."""
     from surfid.fit import fit_cylinder
     from surfid.fit.probing import reselect_models
-    from surfid.pipeline import FitOptions, _Collector
 
     pts, nrm = _bowed_plane(synth, 4, bow=2e-3, length=0.3, width=0.3, n=3000)
     m = pts.shape[0]
     kw = {"distance_threshold": 4e-3, "angle_threshold": math.radians(25)}
     cyl = fit_cylinder(pts, nrm, rng=0, **kw)
     assert cyl.model.radius == pytest.approx(0.3**2 / (8 * 2e-3), rel=0.1)
-    opts = FitOptions(flatness_tolerance=5e-3, flatness_relative=0.01)
-    col = _Collector()
+    notes: list = []
     [out] = reselect_models([cyl], pts, nrm, np.ones(m), np.arange(m) * 0.01,
-                            np.zeros(m, int), ["plane", "cylinder", "sphere"], opts, 0, col)
+                            np.zeros(m, int), kinds=["plane", "cylinder", "sphere"],
+                            min_inliers=50, flatness_tolerance=5e-3, flatness_relative=0.01,
+                            seed=0, notes=notes, **kw)
     assert out.kind == "plane"
     assert out.n_inliers == m
     assert out.flatness.rejected_kind == "cylinder"
     assert out.flatness.floor == pytest.approx(3e-3, rel=0.05)
     assert out.flatness.rejected_sagitta == pytest.approx(2e-3, rel=0.1)
-    [note] = col.notes
-    assert "does not clearly exceed the systematic floor 3.0" in note["message"]
-    assert "a plane, flat to" in note["message"]
+    [note] = notes
+    assert "does not clearly exceed the systematic floor 3.0" in note.message
+    assert "a plane, flat to" in note.message
     # a stated accuracy of 0.5 mm: the 2 mm bow is real, the cylinder stays
-    col = _Collector()
     [kept] = reselect_models([cyl], pts, nrm, np.ones(m), np.arange(m) * 0.01,
-                             np.zeros(m, int), ["plane", "cylinder", "sphere"],
-                             FitOptions(flatness_tolerance=0.5e-3, flatness_relative=0.01), 0,
-                             col)
+                             np.zeros(m, int), kinds=["plane", "cylinder", "sphere"],
+                             min_inliers=50, flatness_tolerance=0.5e-3, flatness_relative=0.01,
+                             seed=0, **kw)
     assert kept.kind == "cylinder"
 
 
@@ -405,7 +404,6 @@ def test_probing_reselection_refuses_a_plane_far_beyond_its_floor():
 
     from surfid.fit import fit_cylinder
     from surfid.fit.probing import reselect_models
-    from surfid.pipeline import FitOptions, _Collector
 
     pts, nrm = _exact_cylinder()
     m = pts.shape[0]
@@ -413,7 +411,7 @@ def test_probing_reselection_refuses_a_plane_far_beyond_its_floor():
     cyl = fit_cylinder(pts, nrm, rng=0, **kw)
     blind = dataclasses.replace(cyl, stderr={**cyl.stderr, "radius": math.inf})
     [out] = reselect_models([blind], pts, nrm, np.ones(m), np.arange(m) * 0.01,
-                            np.zeros(m, int), ["plane", "cylinder", "sphere"],
-                            FitOptions(flatness_tolerance=20e-3, **kw), 0, _Collector())
+                            np.zeros(m, int), kinds=["plane", "cylinder", "sphere"],
+                            min_inliers=50, flatness_tolerance=20e-3, seed=0, **kw)
     assert out.kind == "cylinder"
     assert out.model.radius == pytest.approx(1.0, abs=1e-6)
