@@ -36,6 +36,7 @@ so a failure leaves nothing half-written in OUTDIR. See ``docs/fit.md``.
 from __future__ import annotations
 
 from surfid.fit.probing import autocorrelation_time
+from surfid.pipeline.contact import BIAS_EXTRAPOLATION_WARN
 from surfid.pipeline.fit import _recheck_normals
 from surfid.pipeline.notes import Collector, FitReport
 from surfid.pipeline.options import OUTPUT_FILES, STEPS, FitOptions, Progress
@@ -49,6 +50,7 @@ _Collector = Collector
 """The name the collector had (tests and callers pass one to :func:`analyse_logs`)."""
 
 __all__ = [
+    "BIAS_EXTRAPOLATION_WARN",
     "OUTPUT_FILES",
     "STEPS",
     "FitOptions",
