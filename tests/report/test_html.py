@@ -196,7 +196,7 @@ def test_residual_histogram_counts_every_inlier(fitted):
 
 
 def test_envelope_keeps_each_columns_extremes_and_breaks_at_nan():
-    from surfid.report.html import envelope
+    from surfid.report.plots import envelope
 
     rng = np.random.default_rng(5)
     x = np.linspace(0.0, 10.0, 20001)
@@ -227,7 +227,7 @@ def test_envelope_keeps_each_columns_extremes_and_breaks_at_nan():
     (0.0, 0.0121, [0, 0.0025, 0.005, 0.0075, 0.01]),
 ])
 def test_nice_ticks(lo, hi, ticks):
-    from surfid.report.html import _tick_label, nice_ticks
+    from surfid.report.plots import _tick_label, nice_ticks
 
     got, dec = nice_ticks(lo, hi)
     np.testing.assert_allclose(got, ticks, atol=1e-12)
