@@ -44,6 +44,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 import bench_smallcap as bench  # noqa: E402
 
+import surfid.fit.offset as offset  # noqa: E402
 import surfid.fit.probing as probing  # noqa: E402
 from surfid.fit.local import local_parameters  # noqa: E402
 
@@ -64,7 +65,7 @@ def main(argv=None) -> int:
     noise = bench.SensorNoise()
     cap: dict = {}
     inflate, add_offset, joint_fit = (probing.inflate_for_correlation,
-                                      probing.add_offset_covariance, probing.joint_offset_fit)
+                                      probing.add_offset_covariance, offset.joint_offset_fit)
 
     def hook_inflate(fit, *args, **kw):
         out = inflate(fit, *args, **kw)
@@ -90,7 +91,7 @@ def main(argv=None) -> int:
 
     probing.inflate_for_correlation = hook_inflate
     probing.add_offset_covariance = hook_offset
-    probing.joint_offset_fit = hook_joint
+    offset.joint_offset_fit = hook_joint  # called by offset.add_offset_covariance
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for seed in range(a.seed0, a.seed0 + a.seeds):
