@@ -60,73 +60,28 @@ ALIAS_TARGETS = {
 """Deprecated aliases: importing one counts as importing what it re-exports."""
 
 # --------------------------------------------------------------------------
-# allow-lists of today's violations outside this branch's area (to be emptied
-# at integration; owners in the values)
+# allow-lists of known violations (owners in the values); the tests below also
+# fail when an entry no longer occurs, so the lists only shrink
 
-PENDING_IMPORTS: dict[tuple[str, str], str] = {
-    # wrench (level 3) importing contact (level 4)
-    ("surfid.wrench.free_air", "surfid.contact.geometry"): "wrench",
-    ("surfid.wrench.free_air", "surfid.contact.segment"): "wrench",
-    # pipeline (level 8) importing remove_bias_drift through the calibration side
-    # branch (the function lives in surfid.wrench.bias)
-    ("surfid.pipeline", "surfid.calibration"): "pipeline",
-}
+PENDING_IMPORTS: dict[tuple[str, str], str] = {}
 """(importing module, imported module) pairs that break the order today -> owner area."""
 
 PENDING_MODULE_SIZES: dict[str, str] = {
-    "surfid/io/mcap_records.py": "io",
-    "surfid/io/session_file.py": "io",
+    # a few lines over the limit after the issue-14 splits; each is one
+    # cohesive reader or model, split when it next grows
     "surfid/io/exc.py": "io",
-    "surfid/io/runs.py": "io",
     "surfid/io/plog.py": "io",
-    "surfid/io/ros2.py": "io",
-    "surfid/pipeline/__init__.py": "pipeline",
-    "surfid/fit/select.py": "fit",
-    "surfid/fit/probing.py": "fit",
+    "surfid/io/session_file.py": "io",
     "surfid/fit/primitives.py": "fit",
-    "surfid/fit/result.py": "fit",
-    "surfid/report/html.py": "report",
-    "surfid/contact/geometry.py": "contact",
+    "surfid/report/schema.py": "report",
     "surfid/wrench/bias.py": "wrench",
 }
 """Modules over MAX_MODULE_LINES today (path relative to the repository) -> owner area."""
 
-PENDING_PIPELINE_FUNCTIONS: dict[str, str] = {
-    "surfid/pipeline/__init__.py::analyse_logs": "pipeline",
-    "surfid/pipeline/__init__.py::identify": "pipeline",
-    "surfid/pipeline/__init__.py::run_fit": "pipeline",
-}
+PENDING_PIPELINE_FUNCTIONS: dict[str, str] = {}
 """``path::qualified name`` of pipeline functions over the limit today -> owner area."""
 
-PENDING_RUFF: dict[str, str] = {
-    "benchmarks/bench_fit.py": "benchmarks",
-    "benchmarks/bench_fk.py": "benchmarks",
-    "benchmarks/bench_roundtrip.py": "benchmarks",
-    "surfid/cell/files.py": "cell files",
-    "surfid/cli/__init__.py": "cli",
-    "surfid/cli/fit.py": "cli",
-    "surfid/cli/robot.py": "cli",
-    "surfid/cli/workcell.py": "cli",
-    "surfid/contact/geometry.py": "contact",
-    "surfid/contact/segment.py": "contact",
-    "surfid/fit/consistency.py": "fit",
-    "surfid/geometry.py": "deprecated alias (integrator)",
-    "surfid/io/ros2.py": "io",
-    "surfid/pipeline/__init__.py": "pipeline",
-    "surfid/report/html.py": "report",
-    "surfid/report/mesh.py": "report",
-    "surfid/report/schema.py": "report",
-    "surfid/wrench/bias.py": "wrench",
-    "tests/conftest.py": "tests (shared)",
-    "tests/contact/test_geometry.py": "contact",
-    "tests/fit/test_fit_floor.py": "fit",
-    "tests/fit/test_fit_select.py": "fit",
-    "tests/io/test_mat.py": "io",
-    "tests/report/synth.py": "report",
-    "tests/report/test_mesh.py": "report",
-    "tests/robot/test_jacobian.py": "robot",
-    "tests/test_pipeline_roundtrip.py": "pipeline",
-}
+PENDING_RUFF: dict[str, str] = {}
 """Files (relative to the repository) with ``ruff check`` findings today -> owner area."""
 
 

@@ -111,7 +111,7 @@ def test_extraction_keeps_every_raster_line_of_a_plane():
     rng = np.random.default_rng(1)
     s = np.arange(0, 0.05, 5e-5)
     a = np.column_stack([s, np.zeros_like(s), np.zeros_like(s)])
-    b = a + [0.0, 0.04, 0.0]
+    b = a + np.array([0.0, 0.04, 0.0])
     pts = np.vstack([a, b]) + rng.normal(0, 3e-4, (2 * s.size, 3))
     nrm = np.tile([0.0, 0.0, 1.0], (2 * s.size, 1)) + rng.normal(0, 0.03, (2 * s.size, 3))
     fits = extract_surfaces(pts, nrm, distance_threshold=4e-3, angle_threshold=0.4,
@@ -147,6 +147,6 @@ def test_line_width_tells_a_single_line_from_a_patch():
     line = np.column_stack([np.zeros_like(s), s, np.zeros_like(s)])
     assert line_width(line) < 1e-9
     # two lines 40 mm apart: half the points at +-20 mm, standard deviation 20 mm
-    two = np.vstack([line, line + [0.04, 0.0, 0.0]])
+    two = np.vstack([line, line + np.array([0.04, 0.0, 0.0])])
     assert line_width(two) == pytest.approx(4 * 0.02, rel=1e-6)
     assert line_width(two) > LINE_WIDTH

@@ -258,8 +258,11 @@ def rapid_module(
     >>> from surfid.fit.primitives import Sphere
     >>> from surfid.cell.frames import object_frame
     >>> f = object_frame(Sphere(center=[1, 0, 0.5], radius=0.1), [[1, 0, 0.6]], name="ball")
-    >>> [ln.strip() for ln in rapid_module([f]).splitlines() if "wobjdata" in ln][0]
-    'PERS wobjdata wobj_ball := [FALSE, TRUE, "", [[1000, 0, 500], [1, 0, 0, 0]], [[0, 0, 0], [1, 0, 0, 0]]];'
+    >>> line = [ln.strip() for ln in rapid_module([f]).splitlines() if "wobjdata" in ln][0]
+    >>> line.split(" := ")[0]
+    'PERS wobjdata wobj_ball'
+    >>> line.split(" := ")[1]
+    '[FALSE, TRUE, "", [[1000, 0, 500], [1, 0, 0, 0]], [[0, 0, 0], [1, 0, 0, 0]]];'
     """
     from surfid import __version__
 
@@ -269,7 +272,8 @@ def rapid_module(
         f"MODULE {mod}",
         f"  ! Work-cell calibration identified by surfid {__version__}.",
         "  ! Work objects: uframe = identified object frame in the robot base frame",
-        "  ! (= world unless the base frame is moved); [x, y, z] mm, [q1, q2, q3, q4] = [w, x, y, z].",
+        "  ! (= world unless the base frame is moved); "
+        "[x, y, z] mm, [q1, q2, q3, q4] = [w, x, y, z].",
     ]
     lines += [f"  ! source: {s}" for s in sources]
     for f in frames:
@@ -314,7 +318,8 @@ def ros2_static_yaml(frames: Sequence[ObjectFrame], *, parent: str = "base") -> 
     """
     names = unique_names(frames, 64)
     lines = [
-        "# Object frames identified by surfid, as ROS 2 static transforms (m; quaternion x, y, z, w).",
+        "# Object frames identified by surfid, as ROS 2 static transforms "
+        "(m; quaternion x, y, z, w).",
         "# Publish one with the command above its entry, or load the list in a launch file",
         "# (see surfid.cell.files.ros2_launch_py / docs/fit.md).",
         "static_transforms:",

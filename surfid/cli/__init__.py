@@ -33,11 +33,15 @@ identified no surface (``surfid batch``: some sessions failed)."""
 
 # command name -> (module, attribute, one-line help shown by --help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
-    "robot": ("surfid.cli.robot", "robot", "Show the robot model; forward and inverse kinematics."),
-    "ingest": ("surfid.cli.ingest", "ingest", "Convert lab logs into canonical session files (MCAP)."),
+    "robot": ("surfid.cli.robot", "robot",
+              "Show the robot model; forward and inverse kinematics."),
+    "ingest": ("surfid.cli.ingest", "ingest",
+               "Convert lab logs into canonical session files (MCAP)."),
     "info": ("surfid.cli.ingest", "info", "Summarise a session file or a lab log."),
-    "calibrate": ("surfid.cli.calibrate", "calibrate", "Identify the payload or the work-cell frames."),
-    "simulate": ("surfid.cli.simulate", "simulate", "Simulate force-controlled probing; write lab logs."),
+    "calibrate": ("surfid.cli.calibrate", "calibrate",
+                  "Identify the payload or the work-cell frames."),
+    "simulate": ("surfid.cli.simulate", "simulate",
+                 "Simulate force-controlled probing; write lab logs."),
     "fit": ("surfid.cli.fit", "fit", "Identify surfaces in a log or session; write the report."),
     "batch": ("surfid.cli.batch", "batch", "Run a pipeline over whole lab archives (Dask)."),
 }
@@ -105,7 +109,8 @@ def main(ctx: click.Context, verbose: int, quiet: bool) -> None:
     """
     ctx.ensure_object(dict)
     ctx.obj["verbose"] = verbose
-    level = logging.ERROR if quiet else (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]
+    levels = (logging.WARNING, logging.INFO, logging.DEBUG)
+    level = logging.ERROR if quiet else levels[min(verbose, 2)]
     logging.basicConfig(level=level, stream=sys.stderr, format="surfid: %(message)s")
 
 

@@ -548,7 +548,8 @@ def offset_factors(log: ProbeLog, entry, t: np.ndarray, run: int = 0,
     Returns shape (n, 7 + 3 rank): the time, the run, the five columns of
     :func:`offset_terms` (the knot-noise and random-walk model, for fits
     whose normals disagree with their points, where the offset is not
-    estimated) and per force axis of S (x, y, z) ``rank`` columns ``F`` such that the error of the offset
+    estimated) and per force axis of S (x, y, z) ``rank`` columns ``F`` such
+    that the error of the offset
     removed at the samples is ``F z`` with ``z ~ N(0, I)``, independent
     between axes and runs: the leading eigen-directions of the posterior
     covariance of the drift given the run's free-air knots

@@ -231,7 +231,8 @@ def test_breathing_is_no_sliding(robot):
     # a ball at rest, friction sticking inside its cone, and a slow force error along
     # the tool (1 N at 0.5 Hz, below the velocity smoothing): the compression estimate,
     # 2.9 mm per N, breathes with it, so the ball centre computed from the joints and
-    # the compression moves along the force at up to 9 mm/s. That is no sliding direction: the raw force must be kept (removing
+    # the compression moves along the force at up to 9 mm/s. That is no sliding
+    # direction: the raw force must be kept (removing
     # its component along that velocity leaves the friction as the "normal")
     n = 400
     t = np.arange(n) * DT
@@ -442,7 +443,8 @@ def test_auto_uses_the_force_direction_while_the_tool_turns(robot):
     settled = (t > t[turning][-1] + 1.0)
     assert settled.sum() > 50
     assert not geo.use_force[settled].any()
-    assert_allclose(geo.normals_base[settled], np.broadcast_to(normal, (int(settled.sum()), 3)), atol=1e-9)
+    assert_allclose(geo.normals_base[settled],
+                    np.broadcast_to(normal, (int(settled.sum()), 3)), atol=1e-9)
 
 
 def test_sticking_contact_keeps_the_raw_force_direction(robot):

@@ -19,14 +19,14 @@ def _surface_path(kind: str, n: int, start_tcp: np.ndarray):
     s = np.linspace(0.0, 1.0, n)
     if kind == "plane":
         # plane facing the robot (normal -y) 100 mm in front of the start TCP
-        model = Plane.from_point_normal(start_tcp + [0.0, 0.1, 0.0], [0.0, -1.0, 0.0])
+        model = Plane.from_point_normal(start_tcp + np.array([0.0, 0.1, 0.0]), [0.0, -1.0, 0.0])
         u = 0.15 * np.cos(2 * np.pi * s)
         v = 0.12 * np.sin(2 * np.pi * s) + 0.03 * np.sin(6 * np.pi * s)
         p = start_tcp + np.column_stack([u, np.full(n, 0.1), v])
         normals = np.tile([0.0, -1.0, 0.0], (n, 1))
         return model, p, normals
     if kind == "cylinder":
-        axis_point = start_tcp + [0.0, 0.5, 0.0]
+        axis_point = start_tcp + np.array([0.0, 0.5, 0.0])
         model = Cylinder(axis_point=axis_point, axis_direction=[1.0, 0.0, 0.0], radius=0.4)
         ang = 0.35 * np.sin(2 * np.pi * s)  # angle from -y towards +z
         x = 0.15 * np.cos(2 * np.pi * s) + 0.04 * np.sin(4 * np.pi * s)
@@ -34,7 +34,7 @@ def _surface_path(kind: str, n: int, start_tcp: np.ndarray):
         p = axis_point + np.column_stack([x, np.zeros(n), np.zeros(n)]) + 0.4 * normals
         return model, p, normals
     if kind == "sphere":
-        center = start_tcp + [0.0, 0.35, 0.0]
+        center = start_tcp + np.array([0.0, 0.35, 0.0])
         model = Sphere(center=center, radius=0.25)
         a = 0.5 * np.cos(2 * np.pi * s)
         b = 0.4 * np.sin(2 * np.pi * s)
