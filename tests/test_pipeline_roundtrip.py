@@ -21,8 +21,8 @@ from surfid.fit import extract_surfaces
 from surfid.fit.probing import add_offset_covariance
 from surfid.io.records import ProbeLog
 from surfid.pipeline import FitOptions, identify
-from surfid.wrench.bias import BIAS_DRIFT_RATE, offset_sigma
 from surfid.wrench.free_air import free_air_samples
+from surfid.wrench.offset_error import BIAS_DRIFT_RATE, offset_sigma
 
 LIMITS = {"distance_threshold": FitOptions().distance_threshold,
           "angle_threshold": FitOptions().angle_threshold}

@@ -48,7 +48,7 @@ class ContactPoints:
         The normal is the force direction (else the tool axis).
     offset_terms : ndarray, shape (m, k)
         The sensor offset's error model at the points
-        (:func:`surfid.wrench.bias.offset_factors`).
+        (:func:`surfid.wrench.offset_error.offset_factors`).
     """
 
     points: NDArray[np.float64]

@@ -25,7 +25,7 @@ from surfid.fit.probing_records import (
     Thresholds,
     _Limits,
 )
-from surfid.wrench.bias import BIAS_DRIFT_RATE
+from surfid.wrench.offset_error import BIAS_DRIFT_RATE
 
 if TYPE_CHECKING:
     from surfid.contact.points import ContactPoints
@@ -168,7 +168,7 @@ def joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force,
     A call with the same inputs as one of the last few returns that call's
     result (the floor test and the offset covariance ask for the same fit).
 
-    ``terms`` are :func:`surfid.wrench.bias.offset_factors` rows: the
+    ``terms`` are :func:`surfid.wrench.offset_error.offset_factors` rows: the
     error of the offset removed at sample i is ``F_i z`` per force axis of
     S, ``z ~ N(0, I)`` per run (the free-air knots' posterior). The error
     moves a contact point along the spring (``e_z / k``) and turns a
@@ -218,7 +218,7 @@ def _joint_offset_fit(model, frame, sigma_d, sigma_n, x, n, w, f, rot, use_force
 
     frame = np.asarray(frame)
     kind = model.kind
-    from surfid.wrench.bias import FACTOR_COLUMNS
+    from surfid.wrench.offset_error import FACTOR_COLUMNS
 
     rank = (terms.shape[1] - FACTOR_COLUMNS) // 3
     runs = np.unique(terms[:, 1])

@@ -9,7 +9,7 @@ the surfaces :func:`surfid.fit.extract_surfaces` found:
 - :func:`inflate_for_correlation`: the covariance times the residuals'
   integrated autocorrelation time in time order (:func:`autocorrelation_time`);
 - :func:`add_offset_covariance`: the sensor offset's uncertainty
-  (:func:`surfid.wrench.bias.offset_terms`) propagated to the parameters
+  (:func:`surfid.wrench.offset_error.offset_terms`) propagated to the parameters
   by refitting perturbed points and normals;
 - :func:`reselect_models`: the model selection again with the effective
   sample size, so slow structured errors of a flat board do not make it a

@@ -19,7 +19,7 @@ from surfid.errors import FitError
 from surfid.io.records import ProbeLog
 from surfid.pipeline.notes import Collector
 from surfid.robot.poses import RunPoses
-from surfid.wrench.bias import offset_factors
+from surfid.wrench.offset_error import offset_factors
 from surfid.wrench.record import RunWrench
 
 __all__ = ["BIAS_EXTRAPOLATION_WARN", "check_points", "contact_stage", "thin_points"]

@@ -73,7 +73,7 @@ class RunWrench:
 
     @property
     def offset_entry(self) -> tuple[BiasDrift, NDArray[np.float64] | None] | None:
-        """``(bias, noise)`` as :func:`surfid.wrench.bias.offset_factors` takes
+        """``(bias, noise)`` as :func:`surfid.wrench.offset_error.offset_factors` takes
         it; None without a drift estimate."""
         return None if self.bias is None else (self.bias, self.noise)
 
