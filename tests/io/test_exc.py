@@ -460,7 +460,9 @@ def test_write_is_atomic(tmp_path, robot, monkeypatch):
         raise RuntimeError("disk full")
         yield ""  # pragma: no cover
 
-    monkeypatch.setattr(exc, "format_rows", boom)
+    from surfid.io import exc_write
+
+    monkeypatch.setattr(exc_write, "format_rows", boom)
     with pytest.raises(RuntimeError):
         exc.write(log, out, robot)
     assert out.read_text() == "old"
