@@ -105,6 +105,7 @@ def write_session(
     Examples
     --------
     >>> import pathlib, tempfile
+    >>> from surfid.io.session_file import read_session
     >>> from surfid.robot import load_robot
     >>> robot = load_robot("irb2000")
     >>> log = ProbeLog(t=[0.0, 0.005], q=np.zeros((2, 6)), wrench=np.zeros((2, 6)))
