@@ -66,16 +66,7 @@ ALIAS_TARGETS = {
 PENDING_IMPORTS: dict[tuple[str, str], str] = {}
 """(importing module, imported module) pairs that break the order today -> owner area."""
 
-PENDING_MODULE_SIZES: dict[str, str] = {
-    # a few lines over the limit after the issue-14 splits; each is one
-    # cohesive reader or model, split when it next grows
-    "surfid/io/exc.py": "io",
-    "surfid/io/plog.py": "io",
-    "surfid/io/session_file.py": "io",
-    "surfid/fit/primitives.py": "fit",
-    "surfid/report/schema.py": "report",
-    "surfid/wrench/bias.py": "wrench",
-}
+PENDING_MODULE_SIZES: dict[str, str] = {}
 """Modules over MAX_MODULE_LINES today (path relative to the repository) -> owner area."""
 
 PENDING_PIPELINE_FUNCTIONS: dict[str, str] = {}
