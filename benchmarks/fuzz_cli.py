@@ -355,6 +355,7 @@ def report(results, mix, wall: float, n: int, jobs: int) -> str:
     cpu: dict[str, float] = defaultdict(float)
     groups: dict[tuple[str, str], list] = defaultdict(list)
     warned = Counter()
+    warned_by: dict[str, object] = {}  # one case per warning, to replay
     for _, case, o in results:
         by_cmd[case.command][o["status"]] += 1
         by_cls[ALL[case.mutation].cls][o["status"]] += 1
@@ -362,7 +363,9 @@ def report(results, mix, wall: float, n: int, jobs: int) -> str:
         seconds[case.command].append(o["seconds"])
         cpu[case.command] += o.get("cpu", 0.0)
         for w in o.get("warnings", []):
-            warned[re.sub(r"\(.*", "", w)[:100]] += 1
+            key = re.sub(r"\(.*", "", w)[:100]
+            warned[key] += 1
+            warned_by.setdefault(key, case)
         if o["status"] in VIOLATIONS or o["status"] == "harness_error":
             groups[(o["status"], case.command, signature(o))].append((case, o))
     out = [
@@ -384,7 +387,7 @@ def report(results, mix, wall: float, n: int, jobs: int) -> str:
         )
     if warned:
         out += ["", "Python warnings let through to the user (runs):"]
-        out += [f"  {c:5d}  {w}" for w, c in warned.most_common(8)]
+        out += [f"  {c:5d}  {w}\n         e.g. {warned_by[w]}" for w, c in warned.most_common(8)]
     out += ["", f"distinct failures: {len(groups)}"]
     for (status, cmd, sig), items in sorted(
         groups.items(), key=lambda kv: (kv[0][0], -len(kv[1]))

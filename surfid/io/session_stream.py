@@ -218,6 +218,11 @@ class SessionStream:
         q = arrays["q"][a:n]
         if not np.isfinite(q).all():
             raise _Stop("a joint value is not finite (no /tf message for that sample)")
+        # ROS time before converting to int64 nanoseconds (a stamp of 1e308 s
+        # would overflow the conversion; the reader reports it)
+        limit = (2**31 * 10**9 - self._origin) / 1e9
+        if t.size and (t.min() < -self._origin / 1e9 or t.max() >= limit):
+            raise _Stop("time stamps outside ROS time")
         ns = self._origin + np.round(t * 1e9).astype(np.int64)
         if ns.size and (ns.min() < 0 or ns.max() >= 2**31 * 10**9):
             raise _Stop("time stamps outside ROS time")

@@ -149,3 +149,30 @@ def test_blockwise_matches_the_whole_array_computation(robot, rng):
 @given(st.binary(max_size=300), st.binary(max_size=3000))
 def test_crc32_combine(a, b):
     assert crc32_combine(zlib.crc32(a), zlib.crc32(b), len(b)) == zlib.crc32(a + b)
+
+
+@pytest.mark.parametrize("stamp", ["1e308", "-1e308", "3e9"])
+def test_a_stamp_outside_ros_time_stops_the_stream_without_a_warning(
+        tmp_path, robot, rng, small_chunks, stamp):
+    # found by benchmarks/fuzz_cli.py: the stream converted 1e308 s to int64
+    # nanoseconds before the reader refused it (numpy overflow warnings reached
+    # the user); the suite turns warnings into errors, so a warning fails here
+    from surfid.errors import LogFormatError
+
+    src = tmp_path / "run.txt"
+    write_log(_log(rng), src, robot, format="exc")
+
+    def edit(lines, first):
+        for i in range(first + 1500, len(lines)):
+            lines[i] = stamp + lines[i][lines[i].index(" "):]
+
+    _edit_lines(src, edit)
+    import warnings
+
+    stream = SessionStream(robot, extra=contact_extra(robot))
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")  # as a user sees them (the stream's thread too)
+        with streaming(stream), pytest.raises(LogFormatError, match="outside"):
+            read_log(src, robot, options=ReadOptions(split_runs=True))
+    assert stream.reason  # stopped, not streamed
+    assert [str(w.message) for w in seen] == []
