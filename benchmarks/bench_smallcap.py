@@ -63,39 +63,15 @@ from surfid.io import write_log  # noqa: E402
 from surfid.pipeline import identify  # noqa: E402
 from surfid.robot import forward_kinematics, load_robot  # noqa: E402
 from surfid.robot.kinematics import tcp2sensor  # noqa: E402
-from surfid.sim import SensorNoise, scene_from_toml, simulate_probing, spiral_trajectory  # noqa: E402
+from surfid.sim import (  # noqa: E402
+    SensorNoise,
+    load_scene,
+    simulate_probing,
+    spiral_trajectory,
+)
 
-SCENES = {
-    "sphere": """format_version = 1
-name = "smallcap-sphere"
-description = "Sphere R = 250 mm, pole 30 mm in front of the tool"
-[frame]
-origin = "start_tcp"
-start_joints_deg = [0.0, 0.0, 0.0, 90.0, 90.0, 0.0]
-[defaults]
-friction = 0.1
-[[surface]]
-name = "ball"
-kind = "sphere"
-center_mm = [0.0, 280.0, 0.0]
-radius_mm = 250.0
-""",
-    "cylinder": """format_version = 1
-name = "smallcap-cylinder"
-description = "Horizontal cylinder R = 400 mm, 30 mm in front of the tool"
-[frame]
-origin = "start_tcp"
-start_joints_deg = [0.0, 0.0, 0.0, 90.0, 90.0, 0.0]
-[defaults]
-friction = 0.1
-[[surface]]
-name = "drum"
-kind = "cylinder"
-axis_point_mm = [0.0, 430.0, 0.0]
-axis_direction = [1.0, 0.0, 0.0]
-radius_mm = 400.0
-""",
-}
+SCENES = {"sphere": "smallcap_sphere", "cylinder": "smallcap_cylinder"}
+"""The bundled scenes (``surfid/sim/data``) of each kind."""
 
 DRIFT_NODE_SPACING = 1.0
 """[s] between the drift's nodes in the bound (the drift moves ~5 mN per second)."""
@@ -127,7 +103,7 @@ def session_bound(robot, result, true, frame, noise: SensorNoise):
 
 
 def run(kind: str, seeds, tmp: Path, robot):
-    scene = scene_from_toml(SCENES[kind], label=f"<{kind}>", robot=robot)
+    scene = load_scene(SCENES[kind], robot)
     true = scene.surfaces[0].primitive
     traj = spiral_trajectory(robot)
     noise = SensorNoise()

@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     ap.add_argument("--npz", type=Path, help="save every seed's covariances here")
     a = ap.parse_args(argv)
     robot = bench.load_robot("irb2000")
-    scene = bench.scene_from_toml(bench.SCENES[a.kind], label=a.kind, robot=robot)
+    scene = bench.load_scene(bench.SCENES[a.kind], robot)
     true = scene.surfaces[0].primitive
     traj = bench.spiral_trajectory(robot)
     noise = bench.SensorNoise()

@@ -27,7 +27,8 @@ def start_tcp(robot):
 
 
 def test_bundled_names():
-    assert set(bundled_scenes()) == {"plane", "cylinder", "sphere", "multi"}
+    assert set(bundled_scenes()) == {"plane", "cylinder", "sphere", "multi",
+                                     "smallcap_sphere", "smallcap_cylinder"}
 
 
 def test_thesis_plane(robot, start_tcp):
@@ -143,7 +144,8 @@ def test_toml_errors(text, message):
 
 def test_unknown_scene_name():
     with pytest.raises(SceneFileError, match=r"unknown scene 'pyramid': expected one of "
-                                             r"cylinder, multi, plane, sphere"):
+                                             r"cylinder, multi, plane, smallcap_cylinder, "
+                                             r"smallcap_sphere, sphere"):
         load_scene("pyramid")
 
 

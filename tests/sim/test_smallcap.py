@@ -16,26 +16,12 @@ import numpy as np
 import pytest
 
 from surfid.pipeline import analyse_logs
-from surfid.sim import scene_from_toml, simulate_probing, spiral_trajectory
-
-SPHERE = """format_version = 1
-name = "smallcap-sphere"
-[frame]
-origin = "start_tcp"
-start_joints_deg = [0.0, 0.0, 0.0, 90.0, 90.0, 0.0]
-[defaults]
-friction = 0.1
-[[surface]]
-name = "ball"
-kind = "sphere"
-center_mm = [0.0, 280.0, 0.0]
-radius_mm = 250.0
-"""
+from surfid.sim import load_scene, simulate_probing, spiral_trajectory
 
 
 @pytest.fixture(scope="module")
 def session(robot):
-    scene = scene_from_toml(SPHERE, robot=robot)
+    scene = load_scene("smallcap_sphere", robot)
     res = simulate_probing(robot, scene, spiral_trajectory(robot, turns=2.0, radius=0.03),
                            rng=3)
     data, _, _ = analyse_logs([res.log], robot, kinds=["sphere"])
@@ -96,7 +82,7 @@ def test_small_cap_stderr_follows_the_bound(robot, tmp_path, kind, seed, lateral
     from surfid.sim import SensorNoise
 
     b = _bench()
-    scene = scene_from_toml(b.SCENES[kind], robot=robot)
+    scene = load_scene(b.SCENES[kind], robot)
     true = scene.surfaces[0].primitive
     noise = SensorNoise()
     res = simulate_probing(robot, scene, spiral_trajectory(robot), rng=seed, noise=noise)
