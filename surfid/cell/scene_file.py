@@ -369,7 +369,7 @@ def bundled_scenes() -> tuple[str, ...]:
     Examples
     --------
     >>> bundled_scenes()
-    ('cylinder', 'multi', 'plane', 'sphere')
+    ('cylinder', 'multi', 'plane', 'smallcap_cylinder', 'smallcap_sphere', 'sphere')
     """
     files = _bundled_dir()
     return tuple(sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml")))
