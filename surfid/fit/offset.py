@@ -344,9 +344,9 @@ def _residual_fields(model, points, normals, weights, inl) -> dict:
     d, cos = residuals(model, points[inl], normals[inl])
     w = np.asarray(weights, np.float64)[inl]
     angles = np.arccos(np.clip(cos, -1.0, 1.0))
-    params = {key: (tuple(v) if isinstance(v, list) else v)
-              for key, v in model.to_dict().items() if key != "kind"}
-    return {"params": params,
+    from surfid.fit.result import model_params
+
+    return {"params": model_params(model),
             "rms_m": float(np.sqrt(np.sum(w * d * d) / np.sum(w))),
             "normal_rms_rad": float(np.sqrt(np.mean(angles * angles)))}
 

@@ -43,7 +43,7 @@ from .local import (
     residuals,
 )
 from .primitives import Primitive
-from .result import SurfaceFit
+from .result import SurfaceFit, model_params
 from .uncertainty import _extent, uncertainty
 
 __all__ = ["refine", "refine_arrays"]
@@ -398,11 +398,7 @@ def refine_arrays(
                 model, x[inl], n[inl], w[inl], sd, sn, check, cov)
             d_all, cos_all = residuals(model, x, n)
     names = PARAM_NAMES[model.kind]
-    params = {
-        key: (tuple(v) if isinstance(v, list) else v)
-        for key, v in model.to_dict().items()
-        if key != "kind"
-    }
+    params = model_params(model)
     angles = np.arccos(np.clip(cos_all[inl], -1.0, 1.0))
     return SurfaceFit(
         model=model,

@@ -41,6 +41,7 @@ __all__ = [
     "check_thresholds",
     "classify",
     "flatness_of",
+    "model_params",
     "parameter_penalty",
     "robust_bic",
     "uncertainty",
@@ -136,6 +137,12 @@ def flatness_of(
         rejected_sagitta=float(rejected_sagitta),
         floor=float(floor),
     )
+
+
+def model_params(model: Primitive) -> dict[str, Any]:
+    """``SurfaceFit.params`` of ``model``: its ``to_dict()`` without the kind, lists as tuples."""
+    return {key: (tuple(v) if isinstance(v, list) else v)
+            for key, v in model.to_dict().items() if key != "kind"}
 
 
 @dataclass(frozen=True, slots=True, kw_only=True, eq=False)

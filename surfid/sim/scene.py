@@ -198,37 +198,18 @@ class Scene(SceneLayout):
 
 
 def load_scene(source: str | PathLike[str], robot=None) -> Scene:
-    """Read a scene: a bundled name (``"plane"``, ...) or a TOML file.
+    """Read a scene, a bundled name (``"plane"``, ...) or a TOML file, as a :class:`Scene`.
 
-    Parameters
-    ----------
-    source : str or path-like
-        Bundled scene name (see :func:`bundled_scenes`) or path to a TOML file.
-    robot : RobotModel, optional
-        Needed for scenes given relative to the start TCP
-        (``frame.origin = "start_tcp"``), which depends on the tool length;
-        default: the bundled ``irb2000``.
-
-    Returns
-    -------
-    Scene
-        In base coordinates [m].
-
-    Raises
-    ------
-    SceneFileError
-        Unknown name, unreadable file, bad TOML, unknown or missing key,
-        bad value; the message names the file and the key.
+    Parameters, defaults and errors as :func:`surfid.cell.scene_file.load_layout`
+    (which reads the same files for nominal placements); the result also
+    answers distance queries.
 
     Examples
     --------
-    The thesis plane (simplan.m) passes through the start TCP + (100, 100, 0) mm:
+    The start TCP is 141.4 mm from the thesis plane (simplan.m):
 
     >>> scene = load_scene("plane")
-    >>> plane = scene.surfaces[0].primitive
-    >>> (plane.normal.round(6) + 0.0).tolist()
-    [-0.707107, -0.707107, 0.0]
-    >>> round(float(plane.signed_distance([[0.85, 0.33, 1.585]])[0]) * 1000, 3)
+    >>> round(float(scene.signed_distance([[0.85, 0.33, 1.585]])[0]) * 1000, 3)
     141.421
     """
     return load_layout(source, robot, scene_type=Scene)
